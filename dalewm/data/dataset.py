@@ -1,0 +1,300 @@
+"""The on-disk dataset (one Zarr group), its writer, its reader and the trajectory-level split.
+
+Layout (SPEC section 4): per-step arrays ``pixels`` (uint8, N x R x R x 3), ``action`` (float32, N x A:
+the raw action applied at that row; NaN on each episode's last row, which has none), ``state``
+(float64, N x state_dim: the full simulator state), ``task_state`` (float64, N x Dt: the diagnostic
+state), ``episode_index`` and ``step_index`` (int32, N); per-episode ``episode_offset`` and
+``episode_length`` (int64, E) and ``episode_success`` (int8, E: 1/0 whether the collecting policy
+reached its own goal, -1 when it has none). Attributes: task, policy, seed, resolution, num_episodes,
+num_steps, code_version, fingerprint, complete. Every array carries ``dimension_names``.
+
+A dataset is written into a hidden sibling directory and renamed into place only when complete, so
+an interrupted collection never leaves a directory that looks like a dataset.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import zarr
+
+from dalewm.errors import InputError
+
+FORMAT = "dalewm-dataset/1"
+
+STEP_ARRAYS: dict[str, tuple[str, ...]] = {
+    "pixels": ("step", "height", "width", "channel"),
+    "action": ("step", "action_dim"),
+    "state": ("step", "state_dim"),
+    "task_state": ("step", "task_state_dim"),
+    "episode_index": ("step",),
+    "step_index": ("step",),
+}
+EPISODE_ARRAYS: dict[str, tuple[str, ...]] = {
+    "episode_offset": ("episode",),
+    "episode_length": ("episode",),
+    "episode_success": ("episode",),
+}
+REQUIRED_ATTRS = ("format", "task", "policy", "seed", "resolution", "num_episodes", "num_steps",
+                  "code_version", "fingerprint", "complete")
+
+
+@dataclass
+class EpisodeRecord:
+    """One collected episode: L observation rows and the L - 1 actions between them."""
+
+    pixels: np.ndarray      # (L, R, R, 3) uint8
+    action: np.ndarray      # (L, A): row L-1 is NaN
+    state: np.ndarray       # (L, state_dim)
+    task_state: np.ndarray  # (L, Dt)
+    success: int = -1       # 1/0: the policy reached its own goal; -1: not applicable
+
+    def __len__(self) -> int:
+        return self.pixels.shape[0]
+
+
+def _chunk_rows(row_bytes: int, target: int = 4 << 20) -> int:
+    return int(max(1, min(4096, target // max(1, row_bytes))))
+
+
+class DatasetWriter:
+    """Appends episodes in order into a staging group; ``commit`` renames it to ``out`` atomically."""
+
+    def __init__(self, out: str | os.PathLike, *, overwrite: bool = False):
+        self.out = Path(out)
+        if self.out.exists() and not self.out.is_dir():
+            raise InputError(str(self.out), "--out", "exists and is not a directory")
+        if self.out.is_dir() and any(self.out.iterdir()) and not overwrite:
+            raise InputError(str(self.out), "--out", "exists and is not empty (pass --overwrite to replace it)")
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        if not os.access(self.out.parent, os.W_OK):
+            raise InputError(str(self.out.parent), "--out", "directory is not writable")
+        self.staging = self.out.parent / f".{self.out.name}.partial-{uuid.uuid4().hex[:8]}"
+        self._group = zarr.open_group(str(self.staging), mode="w")
+        self._arrays: dict[str, zarr.Array] = {}
+        self._rows = 0
+        self._offsets: list[int] = []
+        self._lengths: list[int] = []
+        self._success: list[int] = []
+        self._hash = hashlib.sha256()
+
+    def _ensure_arrays(self, ep: EpisodeRecord) -> None:
+        if self._arrays:
+            return
+        specs = {
+            "pixels": (ep.pixels.shape[1:], np.uint8),
+            "action": (ep.action.shape[1:], np.float32),
+            "state": (ep.state.shape[1:], np.float64),
+            "task_state": (ep.task_state.shape[1:], np.float64),
+            "episode_index": ((), np.int32),
+            "step_index": ((), np.int32),
+        }
+        for name, (tail, dtype) in specs.items():
+            row_bytes = int(np.prod(tail, dtype=np.int64)) * np.dtype(dtype).itemsize
+            self._arrays[name] = self._group.create_array(
+                name, shape=(0, *tail), dtype=dtype, chunks=(_chunk_rows(row_bytes), *tail),
+                dimension_names=STEP_ARRAYS[name], fill_value=0,
+            )
+
+    def append(self, ep: EpisodeRecord) -> None:
+        n = len(ep)
+        if n < 2:
+            raise ValueError("an episode needs at least two rows")
+        for name in ("action", "state", "task_state"):
+            if getattr(ep, name).shape[0] != n:
+                raise ValueError(f"episode arrays disagree on length: {name}")
+        self._ensure_arrays(ep)
+        e = len(self._lengths)
+        rows = {
+            "pixels": ep.pixels.astype(np.uint8, copy=False),
+            "action": ep.action.astype(np.float32),
+            "state": ep.state.astype(np.float64),
+            "task_state": ep.task_state.astype(np.float64),
+            "episode_index": np.full(n, e, dtype=np.int32),
+            "step_index": np.arange(n, dtype=np.int32),
+        }
+        start = self._rows
+        for name, values in rows.items():
+            arr = self._arrays[name]
+            arr.resize((start + n, *arr.shape[1:]))
+            arr[start:start + n] = values
+        for name in ("action", "state", "task_state"):
+            self._hash.update(np.ascontiguousarray(rows[name]).tobytes())
+        self._hash.update(hashlib.sha256(np.ascontiguousarray(rows["pixels"]).tobytes()).digest())
+        self._offsets.append(start)
+        self._lengths.append(n)
+        self._success.append(int(ep.success))
+        self._rows += n
+
+    def commit(self, attrs: dict) -> Path:
+        """Write the per-episode arrays and attributes, mark complete, and move into place."""
+        if not self._lengths:
+            raise ValueError("no episodes to write")
+        for name, values, dtype in (("episode_offset", self._offsets, np.int64),
+                                    ("episode_length", self._lengths, np.int64),
+                                    ("episode_success", self._success, np.int8)):
+            self._group.create_array(name, data=np.asarray(values, dtype=dtype),
+                                     dimension_names=EPISODE_ARRAYS[name])
+        meta = dict(attrs)
+        meta.update(format=FORMAT, num_episodes=len(self._lengths), num_steps=self._rows,
+                    fingerprint=self._hash.hexdigest()[:16], complete=True)
+        self._group.attrs.update(meta)
+        if self.out.exists():
+            trash = self.out.parent / f".{self.out.name}.old-{uuid.uuid4().hex[:8]}"
+            os.rename(self.out, trash)
+            os.rename(self.staging, self.out)
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            os.rename(self.staging, self.out)
+        return self.out
+
+    def abort(self) -> None:
+        shutil.rmtree(self.staging, ignore_errors=True)
+
+
+class Dataset:
+    """A complete dataset opened for reading; small arrays in memory, pixels on first use."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        where = str(self.path)
+        if not self.path.is_dir():
+            raise InputError(where, "dataset", "no such dataset directory")
+        try:
+            group = zarr.open_group(str(self.path), mode="r")
+        except Exception as exc:  # noqa: BLE001 - any unreadable store is the same user error
+            raise InputError(where, "dataset", f"not a readable Zarr group ({type(exc).__name__})") from exc
+        attrs = dict(group.attrs)
+        if attrs.get("format") != FORMAT:
+            raise InputError(where, "format", f"not a dataset of this project (format {attrs.get('format')!r})")
+        if not attrs.get("complete"):
+            raise InputError(where, "complete", "dataset is incomplete (an interrupted collection?)")
+        missing = [k for k in REQUIRED_ATTRS if k not in attrs]
+        if missing:
+            raise InputError(where, "attrs", f"missing attribute(s) {', '.join(missing)}")
+        names = set(group.array_keys())
+        for name in (*STEP_ARRAYS, *EPISODE_ARRAYS):
+            if name not in names:
+                raise InputError(where, name, "dataset is missing this array")
+        self.attrs = attrs
+        self._group = group
+        self.action = np.asarray(group["action"][:], dtype=np.float64)
+        self.state = np.asarray(group["state"][:], dtype=np.float64)
+        self.task_state = np.asarray(group["task_state"][:], dtype=np.float64)
+        self.episode_offset = np.asarray(group["episode_offset"][:], dtype=np.int64)
+        self.episode_length = np.asarray(group["episode_length"][:], dtype=np.int64)
+        self.episode_success = np.asarray(group["episode_success"][:], dtype=np.int8)
+        n = int(attrs["num_steps"])
+        for name, arr in (("action", self.action), ("state", self.state), ("task_state", self.task_state)):
+            if arr.shape[0] != n:
+                raise InputError(where, name, f"has {arr.shape[0]} rows, attrs say {n}")
+        if group["pixels"].shape[0] != n:
+            raise InputError(where, "pixels", f"has {group['pixels'].shape[0]} rows, attrs say {n}")
+        if self.episode_length.sum() != n or len(self.episode_length) != int(attrs["num_episodes"]):
+            raise InputError(where, "episode_length", "does not add up to the dataset's rows")
+        self._pixels: np.ndarray | None = None
+
+    # -- identity ---------------------------------------------------------------------------------
+    @property
+    def task(self) -> str:
+        return str(self.attrs["task"])
+
+    @property
+    def resolution(self) -> int:
+        return int(self.attrs["resolution"])
+
+    @property
+    def num_episodes(self) -> int:
+        return int(self.attrs["num_episodes"])
+
+    @property
+    def raw_action_dim(self) -> int:
+        return int(self.action.shape[1])
+
+    def identity(self) -> dict:
+        """What a checkpoint records about the data it was trained on."""
+        keys = ("task", "policy", "seed", "resolution", "num_episodes", "num_steps", "fingerprint", "code_version")
+        return {k: self.attrs[k] for k in keys} | {"path": str(self.path.resolve())}
+
+    # -- rows ---------------------------------------------------------------------------------------
+    @property
+    def pixels(self) -> np.ndarray:
+        """All frames, read once and kept in memory."""
+        if self._pixels is None:
+            self._pixels = np.asarray(self._group["pixels"][:])
+        return self._pixels
+
+    def frames(self, rows: np.ndarray) -> np.ndarray:
+        """Frames at global rows without loading the whole array when it is not in memory yet."""
+        rows = np.asarray(rows, dtype=np.int64)
+        if self._pixels is not None:
+            return self._pixels[rows]
+        order = np.argsort(rows)
+        out = np.empty((len(rows), *self._group["pixels"].shape[1:]), dtype=np.uint8)
+        out[order] = self._group["pixels"].get_orthogonal_selection((rows[order],))
+        return out
+
+    def row(self, episode: int, step: int) -> int:
+        if not 0 <= step < self.episode_length[episode]:
+            raise IndexError(f"step {step} outside episode {episode} of length {self.episode_length[episode]}")
+        return int(self.episode_offset[episode] + step)
+
+    def action_rows(self, episodes: np.ndarray) -> np.ndarray:
+        """Global rows of ``episodes`` that carry an action (every row but each episode's last)."""
+        return np.concatenate([np.arange(self.episode_offset[e], self.episode_offset[e] + self.episode_length[e] - 1)
+                               for e in np.asarray(episodes)])
+
+    def norm_stats(self, train_episodes: np.ndarray):
+        from dalewm.data.normalization import NormStats
+
+        rows = self.action_rows(train_episodes)
+        return NormStats.fit(self.action[rows], self.task_state[rows])
+
+
+def open_dataset(path: str | os.PathLike) -> Dataset:
+    return Dataset(path)
+
+
+@dataclass(frozen=True)
+class Split:
+    """Trajectory-level split: no validation episode ever contributes a training clip."""
+
+    train: np.ndarray  # sorted episode indices
+    val: np.ndarray
+    seed: int
+    val_fraction: float
+
+    def to_dict(self) -> dict:
+        return {"train": self.train.tolist(), "val": self.val.tolist(), "seed": self.seed,
+                "val_fraction": self.val_fraction}
+
+
+def split_episodes(num_episodes: int, seed: int = 0, val_fraction: float = 0.1) -> Split:
+    """A fixed 0.9/0.1 (by default) split of episode indices drawn from ``seed``."""
+    if num_episodes < 2:
+        raise ValueError(f"a split needs at least 2 episodes, got {num_episodes}")
+    if not 0.0 < val_fraction < 1.0:
+        raise ValueError(f"val_fraction must be in (0, 1), got {val_fraction}")
+    perm = np.random.default_rng(np.random.SeedSequence([seed, 0x5B11])).permutation(num_episodes)
+    n_val = min(num_episodes - 1, max(1, int(round(val_fraction * num_episodes))))
+    return Split(np.sort(perm[n_val:]), np.sort(perm[:n_val]), int(seed), float(val_fraction))
+
+
+def dataset_summary(ds: Dataset) -> str:
+    succ = ds.episode_success[ds.episode_success >= 0]
+    rate = f", policy success {succ.mean():.0%} of {len(succ)}" if len(succ) else ""
+    return (f"{ds.task} dataset: {ds.num_episodes} episodes, {int(ds.attrs['num_steps'])} steps, "
+            f"{ds.resolution}px, policy {ds.attrs['policy']}{rate}")
+
+
+def read_attrs(path: str | os.PathLike) -> dict:
+    """Attributes of a dataset without opening its arrays (for listing)."""
+    meta = Path(path) / "zarr.json"
+    return json.loads(meta.read_text()).get("attributes", {}) if meta.exists() else {}

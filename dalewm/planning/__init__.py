@@ -1,0 +1,1 @@
+"""Batched CEM planning, receding-horizon MPC episodes and the oracle world model."""

@@ -1,0 +1,59 @@
+"""What the planner and the diagnostics see of a world model: ``encode``, ``context`` and ``rollout``.
+
+Candidates live in z-scored action-block space: a candidate is (H, block_dim) with block_dim =
+frameskip (5) x raw action dim, z-scored with the training split's action statistics. A learned model
+consumes them directly; the oracle turns them back into raw actions with its ActionNormalizer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import torch
+
+
+@dataclass(frozen=True)
+class Observations:
+    """A batch of observations. Learned models read ``pixels``; only the oracle reads ``state``."""
+
+    pixels: np.ndarray  # (B, H, W, 3) uint8
+    state: np.ndarray   # (B, state_dim) float64: the full simulator state of each frame
+
+    def __post_init__(self):
+        if self.pixels.ndim != 4 or self.pixels.shape[-1] != 3 or self.pixels.dtype != np.uint8:
+            raise ValueError(f"pixels must be uint8 (B, H, W, 3), got {self.pixels.dtype} {self.pixels.shape}")
+        if self.state.ndim != 2 or self.state.shape[0] != self.pixels.shape[0]:
+            raise ValueError(f"state must be (B, D) with B = {self.pixels.shape[0]}, got {self.state.shape}")
+
+    def __len__(self) -> int:
+        return self.pixels.shape[0]
+
+    def take(self, index) -> "Observations":
+        return Observations(np.ascontiguousarray(self.pixels[index]), np.ascontiguousarray(self.state[index]))
+
+    @staticmethod
+    def concat(parts: "list[Observations]") -> "Observations":
+        return Observations(np.concatenate([p.pixels for p in parts]), np.concatenate([p.state for p in parts]))
+
+
+@runtime_checkable
+class WorldModel(Protocol):
+    latent_dim: int
+    block_dim: int      # dimension of one action block (frameskip x raw action dim)
+    device: torch.device
+
+    def encode(self, obs: Observations) -> torch.Tensor:
+        """(B, latent_dim) float32 latents: goal latents, probe inputs, displacement diagnostics."""
+
+    def context(self, obs: Observations) -> torch.Tensor:
+        """(R, ...) start contexts for ``rollout``, one per start observation; rows concatenate."""
+
+    def rollout(self, context: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Predicted latents after each block: actions (R, S, H, block_dim) -> (R, S, H, latent_dim)."""
+
+
+def latent_goal_cost(predicted: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    """The planning cost: squared L2 between the last predicted latent (R, S, H, D) and the goal (R, D)."""
+    return ((predicted[:, :, -1, :] - goal[:, None, :]) ** 2).sum(-1)

@@ -1,0 +1,47 @@
+"""Shared fixtures: one Ray runtime per test run, and tiny real datasets collected once per run."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def ray_session():
+    """The embedded 2-CPU Ray runtime shared by every test that needs Ray (one start per run).
+
+    It declares one logical GPU so that GPU-aware scheduling can be tested on a CPU machine.
+    """
+    from workers.runtime import init_ray, shutdown_ray
+
+    ray = init_ray(num_cpus=2, num_gpus=1)
+    yield ray
+    shutdown_ray()
+
+
+def _collect(tmp_path_factory, task: str, policy: str, episodes: int, resolution: int, max_steps: int | None):
+    from dalewm.data.collect import CollectConfig, chunk_indices, collect_range, write_dataset
+    from dalewm.data.dataset import open_dataset
+
+    cfg = CollectConfig(task=task, policy=policy, episodes=episodes, resolution=resolution, seed=0,
+                        max_steps=max_steps)
+    out = tmp_path_factory.mktemp(f"{task}_{policy}") / "data"
+    chunks = ((idx, collect_range(cfg, idx)) for idx in chunk_indices(episodes, episodes))
+    write_dataset(cfg, out, chunks)
+    return open_dataset(out)
+
+
+@pytest.fixture(scope="session")
+def tiny_tworoom(tmp_path_factory):
+    """20 expert TwoRoom episodes of at most 60 steps at 32 px."""
+    return _collect(tmp_path_factory, "tworoom", "expert", 20, 32, 60)
+
+
+@pytest.fixture(scope="session")
+def tiny_pusht(tmp_path_factory):
+    """12 random-policy PushT episodes of 40 steps at 32 px (cheap; for layout and plumbing tests)."""
+    return _collect(tmp_path_factory, "pusht", "random", 12, 32, 40)

@@ -1,0 +1,1 @@
+"""Thin Ray actors and tasks around dalewm: simulation workers, the model server, trainer and collector."""

@@ -1,0 +1,52 @@
+"""Starting or joining Ray: an embedded local runtime limited to N CPUs, or an existing cluster."""
+
+from __future__ import annotations
+
+import os
+
+from dalewm.errors import InputError
+
+OBJECT_STORE_BYTES = 512 * 1024 * 1024
+
+
+def init_ray(num_cpus: int | None = None, address: str | None = None, num_gpus: int | None = None):
+    """Start (or reuse) Ray. ``address`` joins a cluster; otherwise an embedded runtime is started.
+
+    An already initialised runtime is reused as it is, so a test session shares one start.
+    """
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    os.environ.setdefault("RAY_DEDUP_LOGS", "0")
+    import ray
+
+    if ray.is_initialized():
+        return ray
+    if address:
+        try:
+            ray.init(address=address, include_dashboard=False, log_to_driver=True,
+                     logging_level="ERROR")
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            raise InputError("--address", address, f"cannot join a Ray cluster there ({exc.__class__.__name__})") from exc
+        return ray
+    cpus = num_cpus if num_cpus is not None else os.cpu_count() or 1
+    if cpus < 1:
+        raise InputError("--num-cpus", str(cpus), "must be at least 1")
+    ray.init(num_cpus=cpus, num_gpus=num_gpus if num_gpus is not None else _local_gpus(),
+             include_dashboard=False, object_store_memory=OBJECT_STORE_BYTES, logging_level="ERROR",
+             log_to_driver=True, configure_logging=True)
+    return ray
+
+
+def _local_gpus() -> int:
+    try:
+        import torch
+
+        return torch.cuda.device_count()
+    except Exception:  # noqa: BLE001 - a broken CUDA install means no GPU for scheduling
+        return 0
+
+
+def shutdown_ray() -> None:
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()
