@@ -25,13 +25,17 @@ Frames depend only on the physical state: OGBench's target marker is fully trans
 success colouring is off (``visualize_info=False``), so ``render_state`` of a state shows its cube
 where that state has it, the goal image of a goal state included.
 
-State (``get_state``, float64, 76 values; MuJoCo's ``mj_getState`` order; see the ``*_SLICE``
-constants): [0] time, [1:22] qpos (arm joints 1:7, gripper joints 7:15, cube position 15:18, cube
-quaternion 18:22), [22:42] qvel (cube linear and angular velocity 36:42), [42:62] the constraint
-solver's warm start, [62:69] actuator controls (6 arm joint targets, gripper), [69:72] goal position
-(mocap), [72:76] goal orientation (mocap). OGBench keeps no other state that affects the future: its
-IK solver starts from the current joints at every step, and the rest of its Python attributes feed
-only its info dictionaries.
+State (``get_state``, float64, 76 values in MuJoCo's ``mj_getState`` order; the slice constants
+below name the parts): [0] time, [1:22] qpos (arm joints 1:7, gripper joints 7:15, cube position
+15:18, cube quaternion 18:22), [22:42] qvel (cube linear and angular velocity 36:42), [42:62] the
+constraint solver's warm start, [62:69] actuator controls (6 arm joint targets, gripper),
+[69:72] goal position (mocap), [72:76] goal orientation (mocap). OGBench keeps no other state that
+affects the future: its IK solver starts from the current joints at every step, and the rest of its
+Python attributes feed only its info dictionaries.
+
+Ties: a cube the arm never touches still settles by about 1e-11 m differently under different arm
+motions (the constraint solver couples it numerically to the arm), so "no contact" costs agree only to
+about 1e-10 m, not bit for bit; compare costs with a tolerance when counting ties.
 """
 
 from __future__ import annotations
@@ -48,15 +52,31 @@ from dalewm.envs.base import check_action, check_state
 _S = mujoco.mjtState
 STATE_SPEC = int(_S.mjSTATE_FULLPHYSICS | _S.mjSTATE_WARMSTART | _S.mjSTATE_CTRL | _S.mjSTATE_MOCAP_POS
                  | _S.mjSTATE_MOCAP_QUAT)
-CUBE_QPOS = slice(14, 17)
+STATE_DIM = 76
+# Where things lie in a state vector (checked against the compiled model when a Cube is built).
+QPOS = slice(1, 22)
+CUBE_XYZ = slice(15, 18)      # qpos[14:17]
+CUBE_QUAT = slice(18, 22)     # qpos[17:21], wxyz
+CUBE_VEL = slice(36, 42)      # qvel[14:20], linear then angular
+GOAL_XYZ = slice(69, 72)      # mocap_pos[0]
+GOAL_QUAT = slice(72, 76)     # mocap_quat[0]
 SUCCESS_DISTANCE = 0.04  # m
 CAMERA = "front_pixels"
-CUBE_HALF_SIZE = 0.02  # m; a cube resting on the table has z = 0.02
 
 
 def _offset(model: mujoco.MjModel, field: int) -> int:
     """Where ``field`` starts in an ``mj_getState(STATE_SPEC)`` vector (fields are packed in bit order)."""
     return int(mujoco.mj_stateSize(model, STATE_SPEC & (field - 1)))
+
+
+def _check_layout(model: mujoco.MjModel) -> None:
+    """Fail loudly if an OGBench or MuJoCo release changes the scene and so the state layout."""
+    qpos, qvel, mocap = (_offset(model, f) for f in (_S.mjSTATE_QPOS, _S.mjSTATE_QVEL, _S.mjSTATE_MOCAP_POS))
+    found = (int(mujoco.mj_stateSize(model, STATE_SPEC)), qpos, qpos + model.nq, qvel + 14, mocap,
+             model.joint("object_joint_0").qposadr[0], model.nmocap)
+    expected = (STATE_DIM, QPOS.start, QPOS.stop, CUBE_VEL.start, GOAL_XYZ.start, 14, 1)
+    if found != expected:
+        raise RuntimeError(f"cube-single state layout changed: found {found}, expected {expected}")
 
 
 class Cube:
@@ -81,15 +101,8 @@ class Cube:
         env._ob_type = "states"
         env.reset(seed=0)
         self._model, self._data = env.model, env.data
-        self.state_dim = int(mujoco.mj_stateSize(self._model, STATE_SPEC))
-        qpos0 = _offset(self._model, _S.mjSTATE_QPOS)
-        mocap0 = _offset(self._model, _S.mjSTATE_MOCAP_POS)
-        self.CUBE_SLICE = slice(qpos0 + CUBE_QPOS.start, qpos0 + CUBE_QPOS.stop)
-        self.CUBE_QUAT_SLICE = slice(qpos0 + 17, qpos0 + 21)
-        qvel0 = _offset(self._model, _S.mjSTATE_QVEL)
-        self.CUBE_QVEL_SLICE = slice(qvel0 + 14, qvel0 + 20)
-        self.GOAL_SLICE = slice(mocap0, mocap0 + 3)
-        self.GOAL_QUAT_SLICE = slice(mocap0 + 3, mocap0 + 7)
+        _check_layout(self._model)
+        self.state_dim = STATE_DIM
         self._renderer = mujoco_gl.FrameRenderer(self._model, self.resolution, CAMERA, fast=fast_render)
         self._sync()
 
@@ -141,7 +154,7 @@ class Cube:
     # --- task --------------------------------------------------------------------------------
     def task_state(self, state: np.ndarray) -> np.ndarray:
         """The cube position (x, y, z) in metres."""
-        return check_state(self.name, state, self.state_dim)[self.CUBE_SLICE].copy()
+        return check_state(self.name, state, self.state_dim)[CUBE_XYZ].copy()
 
     def success(self, state: np.ndarray, goal_state: np.ndarray) -> bool:
         return self.task_cost(state, goal_state) <= SUCCESS_DISTANCE
@@ -152,21 +165,21 @@ class Cube:
 
     def goal_xyz(self, state: np.ndarray) -> np.ndarray:
         """The episode's goal position for the cube (OGBench's mocap target) stored in ``state``."""
-        return check_state(self.name, state, self.state_dim)[self.GOAL_SLICE].copy()
+        return check_state(self.name, state, self.state_dim)[GOAL_XYZ].copy()
 
     def with_cube(self, state: np.ndarray, xyz, quat=(1.0, 0.0, 0.0, 0.0)) -> np.ndarray:
         """A copy of ``state`` with the cube moved to ``xyz`` (orientation ``quat``, wxyz) and at rest."""
         out = check_state(self.name, state, self.state_dim).copy()
-        out[self.CUBE_SLICE] = np.asarray(xyz, dtype=np.float64)
+        out[CUBE_XYZ] = np.asarray(xyz, dtype=np.float64)
         q = np.asarray(quat, dtype=np.float64)
-        out[self.CUBE_QUAT_SLICE] = q / np.linalg.norm(q)
-        out[self.CUBE_QVEL_SLICE] = 0.0
+        out[CUBE_QUAT] = q / np.linalg.norm(q)
+        out[CUBE_VEL] = 0.0
         return check_state(self.name, out, self.state_dim)
 
     def with_goal(self, state: np.ndarray, xyz) -> np.ndarray:
         """A copy of ``state`` whose episode goal (mocap target) is ``xyz``; physics and frames are unaffected."""
         out = check_state(self.name, state, self.state_dim).copy()
-        out[self.GOAL_SLICE] = np.asarray(xyz, dtype=np.float64)
+        out[GOAL_XYZ] = np.asarray(xyz, dtype=np.float64)
         return check_state(self.name, out, self.state_dim)
 
     def oracle_info(self, state: np.ndarray) -> dict:

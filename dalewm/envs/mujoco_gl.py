@@ -15,7 +15,10 @@ model's own MuJoCo settings, for benchmarks against the defaults.
 from __future__ import annotations
 
 import os
+import sys
 
+# MuJoCo and dm-control read MUJOCO_GL once, when they are first imported.
+_IMPORTED_TOO_LATE = "mujoco" in sys.modules and "MUJOCO_GL" not in os.environ
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import atexit  # noqa: E402
@@ -47,7 +50,13 @@ def _close_all_at_exit() -> None:
 
 def _gl_error(exc: BaseException) -> RuntimeError:
     backend = os.environ.get("MUJOCO_GL", "")
-    if backend.lower() == "egl":
+    if _IMPORTED_TOO_LATE:
+        hint = (
+            "mujoco was imported before dalewm.envs.mujoco_gl with MUJOCO_GL unset, so it chose GLFW, which "
+            "needs a display; set MUJOCO_GL=egl in the environment (or import dalewm.envs.reacher / "
+            f"dalewm.envs.cube before mujoco); EGL needs the Debian packages {EGL_PACKAGES}"
+        )
+    elif backend.lower() == "egl":
         hint = (
             f"EGL (MUJOCO_GL=egl) is unusable here: install the Debian packages {EGL_PACKAGES} "
             "(apt-get install -y " + EGL_PACKAGES + "), which give Mesa's llvmpipe software renderer"
@@ -87,7 +96,7 @@ class FrameRenderer:
             vis.quality.offsamples = 0
         try:
             renderer = mujoco.Renderer(self.model, height=self.resolution, width=self.resolution)
-        except (ImportError, RuntimeError, OSError, AttributeError) as exc:
+        except Exception as exc:  # noqa: BLE001 - ImportError, RuntimeError, mujoco.FatalError, ctypes errors
             raise _gl_error(exc) from exc
         if self.fast:
             for flag in _SLOW_SCENE_FLAGS:
