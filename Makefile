@@ -7,6 +7,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export RAY_USAGE_STATS_ENABLED := 0
 export PYTHONUNBUFFERED := 1
+export OMP_WAIT_POLICY ?= PASSIVE
 
 .PHONY: install test smoke bench clean
 

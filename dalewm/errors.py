@@ -14,6 +14,9 @@ class InputError(ValueError):
         self.where, self.field, self.reason = str(where), str(field), str(reason)
         super().__init__(str(self))
 
+    def __reduce__(self):  # keep the class (and its three fields) across pickling, e.g. out of a Ray task
+        return (InputError, (self.where, self.field, self.reason))
+
     def __str__(self) -> str:
         parts = [p for p in (self.where, self.field) if p]
         return ": ".join(parts + [self.reason])

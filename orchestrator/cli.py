@@ -34,6 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    # Idle OpenMP threads sleep instead of spinning: on a few shared cores a spinning torch pool next to
+    # simulators and Ray workers slows model work by an order of magnitude.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     args = build_parser().parse_args(argv)
     try:
         return int(args.run(args) or 0)

@@ -1,0 +1,87 @@
+"""Batches of training clips in a seeded order that is the same for every variant of one seed.
+
+``EpochShuffle`` draws epoch e's order from (data seed, e) alone, so data order is matched across
+variants and independent of model, heads and SIGReg. ``ClipBatches`` assembles a whole batch of
+ClipDataset items with vectorised indexing (the same values as stacking ``clips[i]``, plus ``index``,
+the clip indices), which keeps the data path cheap without worker processes on a 2-core machine.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from dalewm.data.clips import ClipDataset, legacy_proxies
+
+
+class EpochShuffle(Sampler[int]):
+    """A permutation of range(n) per epoch, drawn from SeedSequence([seed, epoch])."""
+
+    def __init__(self, n: int, seed: int):
+        self.n, self.seed, self.epoch = int(n), int(seed), 0
+
+    def set_epoch(self, epoch: int) -> None:  # Lightning calls this at the start of every epoch
+        self.epoch = int(epoch)
+
+    def order(self, epoch: int) -> np.ndarray:
+        return np.random.default_rng(np.random.SeedSequence([self.seed, int(epoch)])).permutation(self.n)
+
+    def __iter__(self):
+        return iter(self.order(self.epoch).tolist())
+
+    def __len__(self) -> int:
+        return self.n
+
+
+class ClipBatches(Dataset):
+    """Map-style view of a ClipDataset whose ``__getitems__`` returns one collated batch dict."""
+
+    def __init__(self, clips: ClipDataset):
+        self.clips = clips
+        rows = [clips.rows(i) for i in range(len(clips))]
+        self._frame_rows = np.stack([r[0] for r in rows])    # (N, F) global rows of the clip's frames
+        self._action_rows = np.stack([r[1] for r in rows])   # (N, span) global rows of its raw actions
+        self._mean, self._std = clips.stats.action_mean, clips.stats.action_std
+
+    def __len__(self) -> int:
+        return len(self.clips)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        return self.clips[i]
+
+    def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
+        idx = np.asarray(indices, dtype=np.int64)
+        ds, c = self.clips.ds, self.clips
+        frame_rows, action_rows = self._frame_rows[idx], self._action_rows[idx]
+        raw = ds.action[action_rows]                                          # (B, span, A)
+        z = (raw - self._mean) / self._std
+        blocks = z.reshape(len(idx), c.num_frames - 1, c.frameskip * raw.shape[-1])
+        ts = ds.task_state[frame_rows]                                        # (B, F, Dt)
+        reward, value = legacy_proxies(ts)
+        return {
+            "index": torch.from_numpy(idx),
+            "pixels": torch.from_numpy(ds.pixels[frame_rows]),
+            "actions": torch.from_numpy(blocks.astype(np.float32)),
+            "task_state": torch.from_numpy(ts.astype(np.float32)),
+            "reward": torch.from_numpy(reward.astype(np.float32)),
+            "value": torch.from_numpy(value.astype(np.float32)),
+        }
+
+
+def _identity(batch):
+    return batch
+
+
+def train_loader(clips: ClipDataset, batch_size: int, seed: int, num_workers: int = 0) -> DataLoader:
+    """Shuffled batches in the seeded order; the last incomplete batch is dropped (fixed SIGReg batch size)."""
+    batch_size = min(int(batch_size), len(clips))
+    return DataLoader(ClipBatches(clips), batch_size=batch_size, sampler=EpochShuffle(len(clips), seed),
+                      drop_last=True, collate_fn=_identity, num_workers=num_workers,
+                      persistent_workers=num_workers > 0)
+
+
+def val_loader(clips: ClipDataset, batch_size: int, num_workers: int = 0) -> DataLoader:
+    return DataLoader(ClipBatches(clips), batch_size=min(int(batch_size), len(clips)), shuffle=False,
+                      drop_last=False, collate_fn=_identity, num_workers=num_workers,
+                      persistent_workers=num_workers > 0)

@@ -1,0 +1,40 @@
+"""A progress bar on stderr (one per epoch, with the running loss), so stdout keeps the summary lines."""
+
+from __future__ import annotations
+
+import sys
+
+from lightning.pytorch.callbacks import ProgressBar
+from tqdm import tqdm
+
+
+class StderrProgressBar(ProgressBar):
+    def __init__(self):
+        super().__init__()
+        self._enabled = True
+        self._bar: tqdm | None = None
+
+    def disable(self) -> None:
+        self._enabled = False
+
+    def enable(self) -> None:
+        self._enabled = True
+
+    def on_train_epoch_start(self, trainer, pl_module) -> None:
+        if self._enabled:
+            self._bar = tqdm(total=int(trainer.num_training_batches), desc=f"epoch {trainer.current_epoch + 1}",
+                             unit="step", file=sys.stderr, leave=False, dynamic_ncols=True)
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        if self._bar is not None:
+            self._bar.update(1)
+            steps = max(1, pl_module.steps)
+            self._bar.set_postfix(loss=f"{pl_module.sums['loss_total'] / steps:.4g}", refresh=False)
+
+    def on_train_epoch_end(self, trainer, pl_module) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+    def on_exception(self, trainer, pl_module, exception) -> None:
+        self.on_train_epoch_end(trainer, pl_module)

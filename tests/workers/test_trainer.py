@@ -1,0 +1,38 @@
+"""The training Ray task: CPU or GPU by what Ray assigns, idempotent under retries."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dalewm.train import TrainResult
+
+
+def _cfg(ds, out, **kw):
+    return {"dataset": str(ds.path), "out": str(out), "variant": "lewm", "preset": "tiny", "epochs": 1,
+            "max_steps_per_epoch": 2, "max_val_steps": 1} | kw
+
+
+def test_train_job_on_cpu_and_a_finished_run_is_returned_not_retrained(ray_session, tiny_tworoom, tmp_path):
+    from workers.trainer import train_job
+
+    cfg = _cfg(tiny_tworoom, tmp_path / "run")
+    result = TrainResult.from_dict(ray_session.get(train_job.options(num_gpus=0).remote(cfg)))
+    assert result.resolved["device"] == "cpu" and result.resolved["precision"] == "32"
+    assert result.total_steps == 2 and result.checkpoints[1].is_file()
+    stamp = result.checkpoints[1].stat().st_mtime_ns
+    again = TrainResult.from_dict(ray_session.get(train_job.options(num_gpus=0).remote(cfg)))
+    assert again.losses == result.losses and result.checkpoints[1].stat().st_mtime_ns == stamp
+    with pytest.raises(Exception, match="holds a finished training run of another configuration"):
+        ray_session.get(train_job.options(num_gpus=0).remote(cfg | {"seed": 1}))
+
+
+def test_train_job_uses_the_gpu_ray_assigns(ray_session, tiny_tworoom, tmp_path):
+    from workers.trainer import train_job
+
+    ref = train_job.options(num_gpus=1).remote(_cfg(tiny_tworoom, tmp_path / "gpu"))
+    if torch.cuda.is_available():
+        assert TrainResult.from_dict(ray_session.get(ref)).resolved["device"] == "cuda"
+    else:  # the session's logical GPU has no CUDA device behind it: the job asks for cuda and says so
+        with pytest.raises(Exception, match="cuda requested but no CUDA device"):
+            ray_session.get(ref)

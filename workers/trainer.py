@@ -1,0 +1,45 @@
+"""Training as a Ray task around dalewm.train.fit.
+
+The caller sizes the task: ``train_job.options(num_gpus=1).remote(cfg)`` trains on the GPU that Ray
+assigns (bf16 mixed precision), ``num_gpus=0`` on the CPU (float32). The task is idempotent, as Ray's
+at-least-once retries need: a finished run in ``out`` (train_result.json with the same configuration)
+is returned as it is, and an interrupted one is replaced.
+"""
+
+from __future__ import annotations
+
+import os
+
+import ray
+
+from dalewm.errors import InputError
+from dalewm.train import TrainConfig, fit, read_train_result
+
+
+def device_for_task() -> str:
+    """'cuda' when Ray assigned this task a GPU, else 'cpu'."""
+    return "cuda" if ray.get_gpu_ids() else "cpu"
+
+
+def run_training(cfg: dict) -> dict:
+    """Train (or return the finished run of) ``cfg`` on this task's device; returns TrainResult.to_dict()."""
+    config = TrainConfig.from_dict({k: v for k, v in cfg.items() if k not in ("device", "overwrite", "progress")}
+                                   | {"device": device_for_task(), "overwrite": True, "progress": False})
+    done = read_train_result(config.out)
+    if done is not None:
+        same = {k: v for k, v in done.config.items() if k not in ("device", "overwrite", "progress", "threads")}
+        mine = {k: v for k, v in config.to_dict().items() if k not in ("device", "overwrite", "progress", "threads")}
+        if same != mine:
+            raise InputError(config.out, "out", "holds a finished training run of another configuration")
+        return done.to_dict()
+    if config.device == "cpu" and config.threads is None:
+        cpus = int(float(ray.get_runtime_context().get_assigned_resources().get("CPU", 1)))
+        config = TrainConfig.from_dict(config.to_dict() | {"threads": max(1, cpus)})
+    return fit(config).to_dict()
+
+
+@ray.remote(num_cpus=1, num_gpus=0, max_retries=1)
+def train_job(cfg: dict) -> dict:
+    """Ray task: one training job. ``cfg`` holds TrainConfig fields (``device`` is chosen here)."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    return run_training(cfg)
