@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import importlib
 
-from dalewm.envs.base import Task, check_action, check_state, rollout_batch, wrap_angle
+from dalewm.envs.base import Task, check_action, check_state, check_states, rollout_batch, task_states, wrap_angle
 
 # name -> (module, class). Modules are imported on first use so that the 2-D tasks need no MuJoCo.
 _REGISTRY: dict[str, tuple[str, str]] = {
@@ -31,4 +31,5 @@ def make(name: str, resolution: int = 64, **kwargs) -> Task:
     return task_class(name)(resolution=resolution, **kwargs)
 
 
-__all__ = ["TASK_NAMES", "Task", "make", "task_class", "check_action", "check_state", "rollout_batch", "wrap_angle"]
+__all__ = ["TASK_NAMES", "Task", "make", "task_class", "check_action", "check_state", "check_states", "rollout_batch",
+           "task_states", "wrap_angle"]

@@ -107,3 +107,27 @@ def rollout_batch(task: Task, states: np.ndarray, raw_actions: np.ndarray) -> np
     finally:
         task.set_state(saved)
     return out
+
+
+def task_states(task: Task, states: np.ndarray) -> np.ndarray:
+    """``task.task_state`` of every row: (N, state_dim) -> (N, task_state_dim) float64.
+
+    Uses the task's vectorised ``task_state_batch`` when it has one (the oracle and the diagnostics
+    convert hundreds of thousands of states per CEM run).
+    """
+    states = np.asarray(states, dtype=np.float64)
+    batch = getattr(task, "task_state_batch", None)
+    if batch is not None:
+        return np.asarray(batch(states), dtype=np.float64)
+    return np.stack([np.asarray(task.task_state(s), dtype=np.float64) for s in states]) if len(states) else \
+        np.zeros((0, task.task_state_dim))
+
+
+def check_states(task_name: str, states, dim: int) -> np.ndarray:
+    """A batch of states as float64 (N, dim), or a ValueError naming the task and what is wrong."""
+    arr = np.asarray(states, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != dim:
+        raise ValueError(f"{task_name}: states must have shape (N, {dim}), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{task_name}: states contain NaN or Inf")
+    return arr

@@ -47,7 +47,7 @@ import mujoco
 import numpy as np
 import ogbench  # noqa: F401 - registers the OGBench environments with gymnasium
 
-from dalewm.envs.base import check_action, check_state
+from dalewm.envs.base import check_action, check_state, check_states
 
 _S = mujoco.mjtState
 STATE_SPEC = int(_S.mjSTATE_FULLPHYSICS | _S.mjSTATE_WARMSTART | _S.mjSTATE_CTRL | _S.mjSTATE_MOCAP_POS
@@ -152,6 +152,10 @@ class Cube:
             self.set_state(saved)
 
     # --- task --------------------------------------------------------------------------------
+    def task_state_batch(self, states: np.ndarray) -> np.ndarray:
+        """``task_state`` of every row of (N, state_dim) at once."""
+        return check_states(self.name, states, self.state_dim)[:, CUBE_XYZ].copy()
+
     def task_state(self, state: np.ndarray) -> np.ndarray:
         """The cube position (x, y, z) in metres."""
         return check_state(self.name, state, self.state_dim)[CUBE_XYZ].copy()

@@ -46,7 +46,7 @@ import numpy as np
 import pymunk
 
 from dalewm.envs import render as rz
-from dalewm.envs.base import check_action, check_state, wrap_angle
+from dalewm.envs.base import check_action, check_state, check_states, wrap_angle
 
 WORLD_SIZE = 512.0
 AGENT_RADIUS = 15.0
@@ -371,6 +371,10 @@ class PushT:
         return self.render_state(np.array(self._s))
 
     # -- task --------------------------------------------------------------------------------
+    def task_state_batch(self, states: np.ndarray) -> np.ndarray:
+        """``task_state`` of every row of (N, state_dim) at once."""
+        return check_states(self.name, states, self.state_dim).copy()
+
     def task_state(self, state: np.ndarray) -> np.ndarray:
         return check_state(self.name, state, self.state_dim).copy()
 

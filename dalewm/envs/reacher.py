@@ -28,7 +28,7 @@ import numpy as np
 from dm_control.suite import reacher as dm_reacher
 from dm_control.suite.utils import randomizers
 
-from dalewm.envs.base import check_action, check_state, wrap_angle
+from dalewm.envs.base import check_action, check_state, check_states, wrap_angle
 
 # Everything that determines the next step and frame; MuJoCo packs it in this fixed order.
 STATE_SPEC = int(
@@ -100,6 +100,11 @@ class Reacher:
             self.set_state(saved)
 
     # --- task --------------------------------------------------------------------------------
+    def task_state_batch(self, states: np.ndarray) -> np.ndarray:
+        """``task_state`` of every row of (N, state_dim) at once."""
+        q = check_states(self.name, states, self.state_dim)[:, JOINT_ANGLES]
+        return np.stack([wrap_angle(q[:, 0]), q[:, 1]], axis=1)
+
     def task_state(self, state: np.ndarray) -> np.ndarray:
         """The shoulder and wrist angles, the shoulder wrapped to [-pi, pi)."""
         q = check_state(self.name, state, self.state_dim)[JOINT_ANGLES]

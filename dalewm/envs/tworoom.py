@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from dalewm.envs import render as rz
-from dalewm.envs.base import check_action, check_state
+from dalewm.envs.base import check_action, check_state, check_states
 
 WORLD_SIZE = 224.0
 WALL_X = 112.0
@@ -185,6 +185,10 @@ class TwoRoom:
 
     def render(self) -> np.ndarray:
         return self.render_state(self._xy)
+
+    def task_state_batch(self, states: np.ndarray) -> np.ndarray:
+        """``task_state`` of every row of (N, state_dim) at once."""
+        return check_states(self.name, states, self.state_dim).copy()
 
     def task_state(self, state: np.ndarray) -> np.ndarray:
         return check_state(self.name, state, self.state_dim).copy()

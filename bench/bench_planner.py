@@ -1,0 +1,156 @@
+"""Planner throughput: CEM candidates per second and the share of the machine's matmul rate achieved.
+
+For each model preset (an untrained LeWM of that size: weights do not change the work) and each
+batch size R (requests planned together; 1 is the plain one-request-at-a-time loop that is the
+baseline), one batched CEM (``dalewm.planning.planner.plan_requests``, 300 samples per request by
+default) is timed, in both model-call layouts when R > 1: one request per model call (the CPU
+default: bit-identical plans whatever the batch) and all R requests in one call (the accelerator
+default). FLOPs per candidate are counted with ``torch.utils.flop_counter.FlopCounterMode`` on the
+model's own rollout (H = 5 blocks, window re-run included), so "achieved" means executed FLOP/s.
+
+The reference is a large float32 ``torch.matmul`` measured in the same process right before and
+after each timed run (their mean is that run's reference, so both see the same machine load).
+Rates are given per wall second and per CPU second of this process (``time.process_time``): on a
+shared machine the wall figures drift with other load, the CPU-second ratio much less.
+
+OpenMP threads wait passively by default (``--omp-wait``): with the default spinning, two torch
+threads on a machine with other load ran 5-20x slower here (see the model server's docstring).
+
+Run: ``python bench/bench_planner.py`` (paper and small presets, R = 1 and 50; several minutes on
+2 cores), or e.g. ``--presets small --requests 1 10`` for a quick look. ``--device cuda`` runs the
+same on a GPU (the matmul reference is then a CUDA matmul).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+
+def _set_threads(n: int, wait_policy: str) -> None:
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(n)
+    os.environ["OMP_WAIT_POLICY"] = wait_policy
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--presets", nargs="+", default=["small", "paper"])
+    p.add_argument("--requests", type=int, nargs="+", default=[1, 50])
+    p.add_argument("--samples", type=int, default=300)
+    p.add_argument("--iterations", type=int, default=1, help="CEM iterations timed per run (default 1)")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--omp-wait", choices=["passive", "active"], default="passive",
+                   help="OpenMP wait policy (default passive: spinning threads collapse on a shared machine)")
+    return p.parse_args(argv)
+
+
+ARGS = parse_args() if __name__ == "__main__" else None
+if ARGS is not None:
+    _set_threads(ARGS.threads, ARGS.omp_wait.upper())
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from torch.utils.flop_counter import FlopCounterMode  # noqa: E402
+
+from dalewm.planning.cem import CEMConfig  # noqa: E402
+from dalewm.planning.planner import plan_requests  # noqa: E402
+from dalewm.planning.protocol import Observations  # noqa: E402
+from dalewm.planning.requests import PlanRequest  # noqa: E402
+
+
+def sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def matmul_rate(device: torch.device, n: int = 2048, reps: int = 6) -> tuple[float, float]:
+    """FLOP per wall second and per CPU second of a float32 n x n matmul."""
+    a = torch.randn(n, n, device=device)
+    b = torch.randn(n, n, device=device)
+    a @ b
+    sync(device)
+    w, c = time.perf_counter(), time.process_time()
+    for _ in range(reps):
+        a @ b
+    sync(device)
+    flops = reps * 2.0 * n ** 3
+    return flops / (time.perf_counter() - w), flops / max(1e-9, time.process_time() - c)
+
+
+def build_model(preset: str, device: torch.device, raw_action_dim: int = 2):
+    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.latent_world_model import LatentWorldModel
+    from dalewm.model.world_model import LeWorldModel
+
+    return LatentWorldModel(LeWorldModel(PRESETS[preset], raw_action_dim, VARIANTS["lewm"]), device)
+
+
+def flops_per_candidate(model, horizon: int, n: int = 16) -> float:
+    ctx = torch.zeros(1, model.latent_dim, device=model.device)
+    actions = torch.zeros(1, n, horizon, model.block_dim, device=model.device)
+    with torch.inference_mode(), FlopCounterMode(display=False) as counter:
+        model.rollout(ctx, actions)
+    return counter.get_total_flops() / n
+
+
+def make_requests(n: int, resolution: int, cfg: CEMConfig) -> list[PlanRequest]:
+    rng = np.random.default_rng(0)
+
+    def obs():
+        return Observations(rng.integers(0, 256, size=(1, resolution, resolution, 3), dtype=np.uint8), np.zeros((1, 2)))
+
+    return [PlanRequest(obs(), obs(), seed=i, cem=cfg) for i in range(n)]
+
+
+def time_plan(model, requests, per_call) -> tuple[float, float]:
+    sync(model.device)
+    w, c = time.perf_counter(), time.process_time()
+    plan_requests(model, requests, requests_per_call=per_call)
+    sync(model.device)
+    return time.perf_counter() - w, time.process_time() - c
+
+
+def main(args) -> int:
+    device = torch.device(args.device)
+    if device.type == "cpu":
+        torch.set_num_threads(args.threads)
+    cfg = CEMConfig(samples=args.samples, iterations=args.iterations, elites=min(30, args.samples))
+    print(f"device {device}, torch threads {torch.get_num_threads()} (OMP_WAIT_POLICY "
+          f"{os.environ.get('OMP_WAIT_POLICY')}), CEM {cfg.samples} samples x {cfg.iterations} iteration(s), "
+          f"horizon {cfg.horizon}; each run is bracketed by a float32 2048^3 matmul reference")
+    rows = []
+    for preset in args.presets:
+        model = build_model(preset, device)
+        fpc = flops_per_candidate(model, cfg.horizon)
+        print(f"\n{preset}: {fpc / 1e9:.4f} GFLOP per candidate (rollout of {cfg.horizon} blocks, window re-run)")
+        warm_up = make_requests(1, model.resolution, CEMConfig(samples=32, iterations=1, elites=4))
+        plan_requests(model, warm_up)
+        for r in args.requests:
+            reqs = make_requests(r, model.resolution, cfg)
+            for per_call in ([1, None] if r > 1 else [1]):
+                before = matmul_rate(device)
+                wall, cpu = time_plan(model, reqs, per_call)
+                after = matmul_rate(device)
+                ref_wall, ref_cpu = (before[0] + after[0]) / 2, (before[1] + after[1]) / 2
+                cands = r * cfg.samples * cfg.iterations
+                rows.append((preset, r, per_call, cands / wall, cands * fpc / wall / ref_wall,
+                             cands * fpc / cpu / ref_cpu))
+                layout = "1 request/call" if per_call == 1 else f"{r} requests/call"
+                print(f"  R={r:>3} {layout:>17}: {cands / wall:9.1f} candidates/s, {cands * fpc / wall / 1e9:7.1f} "
+                      f"GFLOP/s wall (matmul {ref_wall / 1e9:6.1f}), {cands * fpc / cpu / 1e9:7.1f} GFLOP per "
+                      f"CPU-s (matmul {ref_cpu / 1e9:6.1f})", flush=True)
+        del model
+    print(f"\n{'preset':>6} {'R':>4} {'layout':>10} {'cand/s':>9} {'x R=1':>6} {'of matmul (wall)':>17} {'(CPU-s)':>8}")
+    base = {p: c for p, r, pc, c, _, _ in rows if r == 1}
+    for preset, r, per_call, cps, fw, fc in rows:
+        layout = "per-req" if per_call == 1 else "one call"
+        print(f"{preset:>6} {r:>4} {layout:>10} {cps:9.1f} {cps / base.get(preset, cps):6.2f} {fw:17.0%} {fc:8.0%}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(ARGS))

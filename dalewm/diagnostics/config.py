@@ -1,0 +1,87 @@
+"""The diagnostics' names and sizes (paper defaults), in one typed configuration.
+
+Seeds: every random choice of a diagnostic (pairs, candidate populations, CEM seeds, subsamples, the
+probe split) derives from ``seed`` alone, never from the model, so variants are compared on identical
+pairs and candidates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from dalewm.diagnostics.summary import LOW_SUPPORT_BELOW
+
+# Real costs this close are one tie: far below any meaningful difference in px (PushT, TwoRoom), rad
+# (Reacher) or m (Cube), far above the ~1e-13 jitter a contact solver leaves on an object at rest.
+REAL_TIE_TOLERANCE = 1e-9
+
+DIAGNOSTICS: tuple[str, ...] = ("plan_real", "cem_stage", "probes", "cost_range_ratio", "disp_action_spearman",
+                                "elite_geometry", "margin")
+
+
+@dataclass(frozen=True)
+class DiagnosticsConfig:
+    seed: int = 0
+    """Diagnostic seed: pair selection, candidate populations, CEM request seeds, subsamples, probe split."""
+    plan_real_pairs: int = 30
+    """Held-out (start, goal) pairs of plan_real (also used by margin and cost_range_ratio)."""
+    candidates: int = 64
+    """Random candidates per plan_real pair, N(0, I) in z-scored action-block space."""
+    horizon: int = 5
+    """Planning horizon in action blocks (5 raw actions each): 25 raw actions per candidate."""
+    cem_pairs: int = 15
+    """Held-out pairs of cem_stage (also used by elite_geometry)."""
+    samples: int = 300
+    """CEM samples per iteration."""
+    iterations: int = 30
+    """CEM iterations."""
+    elites: int = 30
+    """CEM elites (top-k refit and the elite-stage set)."""
+    var_scale: float = 1.0
+    """Initial proposal std of the CEM in z-scored action space."""
+    mid_iteration: int | None = None
+    """CEM iteration of the mid stage (None: iterations // 2, the paper's 15 of 30)."""
+    stage_candidates: int = 64
+    """Candidates subsampled from the population at the random and mid stages (paper: min(N, max(2E, 64)) = 64)."""
+    low_support_below: int = LOW_SUPPORT_BELOW
+    """A pair whose real costs take fewer distinct values than this is counted as low support."""
+    real_tie_tolerance: float = REAL_TIE_TOLERANCE
+    """Real costs at most this far apart (task cost units: px, rad, m) are one tie (solver jitter)."""
+    probe_max_transitions: int = 20_000
+    """Cap on held-out transitions for the probes (a seeded subsample beyond it)."""
+    probe_test_fraction: float = 0.2
+    """Fraction of held-out episodes that form the probes' test split."""
+    probe_l2: float = 1e-4
+    """Ridge penalty of the probes (on the coefficients, not the intercept)."""
+    disp_max_transitions: int = 38_400
+    """Cap on held-out transitions for disp_action_spearman (the paper used 38,400)."""
+    pairs_per_call: int = 5
+    """Pairs per model / simulator call: smaller gives finer progress and more overlap, larger fewer calls."""
+
+    def __post_init__(self):
+        for name in ("plan_real_pairs", "candidates", "horizon", "cem_pairs", "samples", "iterations", "elites",
+                     "stage_candidates", "low_support_below", "probe_max_transitions", "disp_max_transitions",
+                     "pairs_per_call"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"DiagnosticsConfig.{name} must be positive, got {getattr(self, name)}")
+        if self.candidates < 2 or self.stage_candidates < 2 or self.elites < 2:
+            raise ValueError("rank statistics need at least 2 candidates (candidates, stage_candidates, elites)")
+        if self.elites > self.samples:
+            raise ValueError(f"elites ({self.elites}) cannot exceed samples ({self.samples})")
+        if self.var_scale <= 0:
+            raise ValueError(f"var_scale must be positive, got {self.var_scale}")
+        if not 0.0 < self.probe_test_fraction < 1.0:
+            raise ValueError(f"probe_test_fraction must be in (0, 1), got {self.probe_test_fraction}")
+        if self.real_tie_tolerance < 0:
+            raise ValueError(f"real_tie_tolerance must be >= 0, got {self.real_tie_tolerance}")
+        if self.probe_l2 < 0:
+            raise ValueError(f"probe_l2 must be >= 0, got {self.probe_l2}")
+        if not 0 <= self.resolved_mid_iteration < self.iterations:
+            raise ValueError(f"mid_iteration must be in [0, {self.iterations}), got {self.mid_iteration}")
+
+    @property
+    def resolved_mid_iteration(self) -> int:
+        return self.iterations // 2 if self.mid_iteration is None else int(self.mid_iteration)
+
+    def to_dict(self) -> dict:
+        return asdict(self)

@@ -1,0 +1,86 @@
+"""Plan a batch of requests with one world model: encode, one batched CEM, elite latents.
+
+``plan_requests`` is the one code path behind every plan: the model server calls it on the batches
+it gathers, and ``LocalPlanner`` calls it in-process (tests, the local MPC runner, benchmarks).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+from dalewm.planning.cem import CEMConfig, cem, check_snapshot_iters
+from dalewm.planning.model_cost import (
+    context_grouped,
+    default_requests_per_call,
+    encode_grouped,
+    final_latents,
+    goal_cost,
+)
+from dalewm.planning.protocol import Observations, WorldModel
+from dalewm.planning.requests import PlanRequest, PlanResult
+
+
+def plan_requests(model: WorldModel, requests: Sequence[PlanRequest], *,
+                  requests_per_call: int | None | str = "auto") -> list[PlanResult]:
+    """Plan all ``requests`` (which must share one CEM configuration) in one batched CEM.
+
+    ``requests_per_call``: how many requests go through the model per call ("auto": 1 for a learned
+    model on a CPU, which makes each plan bit-identical whatever batch it is in; all of them on an
+    accelerator, and for the oracle, whose rows never interact).
+    """
+    if not requests:
+        return []
+    cfg: CEMConfig = requests[0].cem
+    if any(req.cem != cfg for req in requests):
+        raise ValueError("plan_requests: requests in one batch must share one CEM configuration")
+    per_call = default_requests_per_call(model) if requests_per_call == "auto" else requests_per_call
+    iters = check_snapshot_iters(sorted({i for req in requests for i in req.snapshot_iters}), cfg)
+    with torch.inference_mode():
+        starts = Observations.concat([req.start for req in requests])
+        goals = Observations.concat([req.goal for req in requests])
+        context = context_grouped(model, starts, per_call)
+        goal = encode_grouped(model, goals, per_call)
+        out = cem(goal_cost(model, context, goal, per_call), [req.seed for req in requests], model.block_dim, cfg,
+                  snapshot_iters=iters, device=model.device)
+        elite_latents = final_latents(model, context, out.elites, per_call)
+        plan = out.plan.cpu().numpy()
+        elites = out.elites.cpu().numpy()
+        elite_costs = out.elite_costs.double().cpu().numpy()
+        elite_latents = elite_latents.double().cpu().numpy()
+        snaps = {it: (cands.cpu().numpy(), costs.double().cpu().numpy())
+                 for it, (cands, costs) in out.snapshots.items()}
+    return [
+        PlanResult(plan=plan[i].copy(), elites=elites[i].copy(), elite_costs=elite_costs[i].copy(),
+                   elite_latents=elite_latents[i].copy(),
+                   snapshots={it: (snaps[it][0][i].copy(), snaps[it][1][i].copy()) for it in req.snapshot_iters})
+        for i, req in enumerate(requests)
+    ]
+
+
+def plan_mixed(model: WorldModel, requests: Sequence[PlanRequest], *,
+               requests_per_call: int | None | str = "auto") -> list[PlanResult]:
+    """``plan_requests`` for requests with possibly different CEM configurations (one CEM per config)."""
+    out: list[PlanResult | None] = [None] * len(requests)
+    groups: dict[CEMConfig, list[int]] = {}
+    for i, req in enumerate(requests):
+        groups.setdefault(req.cem, []).append(i)
+    for idx in groups.values():
+        for i, res in zip(idx, plan_requests(model, [requests[i] for i in idx], requests_per_call=requests_per_call)):
+            out[i] = res
+    return out  # type: ignore[return-value]
+
+
+class LocalPlanner:
+    """The in-process planner: ``planner(requests) -> results`` with ``model`` (no server, no Ray)."""
+
+    def __init__(self, model: WorldModel, requests_per_call: int | None | str = "auto"):
+        self.model = model
+        self.requests_per_call = requests_per_call
+        self.batch_sizes: list[int] = []
+
+    def __call__(self, requests: Sequence[PlanRequest]) -> list[PlanResult]:
+        self.batch_sizes.append(len(requests))
+        return plan_mixed(self.model, requests, requests_per_call=self.requests_per_call)
+

@@ -1,0 +1,201 @@
+"""``orchestrator diagnose``: the decision-metric diagnostics of one model on one task's held-out split.
+
+Runs through Ray (a model server and ``--workers`` simulation workers) or, with ``--in-process``,
+without Ray. Every input is checked before Ray starts: bad input is one line and exit code 2.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+from dalewm.errors import InputError
+
+SIZE_FLAGS = {"pairs": 1, "candidates": 2, "samples": 2, "iterations": 1, "elites": 2, "workers": 1}
+
+
+def register(sub) -> None:
+    from dalewm.diagnostics.config import DIAGNOSTICS
+
+    p = sub.add_parser("diagnose", help="decision-metric diagnostics (Plan-Real, CEM-stage, probes, ...) of one model")
+    model = p.add_mutually_exclusive_group(required=True)
+    model.add_argument("--checkpoint", help="a trained checkpoint")
+    model.add_argument("--model", choices=["oracle"], help="the simulator as the world model (validation)")
+    p.add_argument("--task", required=True)
+    p.add_argument("--dataset", required=True, help="the dataset the model was trained on (its held-out split is used)")
+    p.add_argument("--which", default=",".join(DIAGNOSTICS), help=f"comma-separated, of: {', '.join(DIAGNOSTICS)}")
+    p.add_argument("--pairs", type=int, default=None, help="pairs for plan_real and cem_stage (default 30 and 15)")
+    p.add_argument("--candidates", type=int, default=None, help="random candidates per plan_real pair (default 64)")
+    p.add_argument("--samples", type=int, default=None, help="CEM samples (default 300)")
+    p.add_argument("--iterations", type=int, default=None, help="CEM iterations (default 30)")
+    p.add_argument("--elites", type=int, default=None, help="CEM elites (default 30)")
+    p.add_argument("--low-support", type=int, default=None,
+                   help="pairs with fewer distinct real costs are counted as low support (default 3)")
+    p.add_argument("--seed", type=int, default=0, help="diagnostic seed: pairs, candidates, CEM seeds")
+    p.add_argument("--workers", type=int, default=2, help="simulation workers")
+    p.add_argument("--in-process", action="store_true", help="run without Ray (model and simulator in this process)")
+    p.add_argument("--format", choices=["table", "json"], default="table")
+    p.set_defaults(run=run)
+
+
+def _config(args):
+    from dalewm.diagnostics.config import DiagnosticsConfig
+
+    for flag, least in SIZE_FLAGS.items():
+        value = getattr(args, flag)
+        if value is not None and value < least:
+            raise InputError(f"--{flag}", str(value), f"must be at least {least}")
+    if args.low_support is not None and args.low_support < 1:
+        raise InputError("--low-support", str(args.low_support), "must be at least 1")
+    fields = {"seed": args.seed}
+    if args.pairs is not None:
+        fields.update(plan_real_pairs=args.pairs, cem_pairs=args.pairs)
+    for flag, name in (("candidates", "candidates"), ("samples", "samples"), ("iterations", "iterations"),
+                       ("elites", "elites"), ("low_support", "low_support_below")):
+        if getattr(args, flag) is not None:
+            fields[name] = getattr(args, flag)
+    defaults = DiagnosticsConfig()
+    elites, samples = fields.get("elites", defaults.elites), fields.get("samples", defaults.samples)
+    if elites > samples:
+        raise InputError("--elites", str(elites), f"cannot exceed the CEM samples ({samples})")
+    try:
+        return DiagnosticsConfig(**fields)
+    except ValueError as exc:
+        raise InputError("diagnose", "sizes", str(exc)) from exc
+
+
+def validate(args):
+    """(which, model spec, dataset, config), or an InputError; nothing is started."""
+    from dalewm.data.dataset import open_dataset
+    from dalewm.data.episodes import GOAL_OFFSET
+    from dalewm.diagnostics.runner import PROBE_GOAL_OFFSET, check_which, subject_for
+    from dalewm.envs import TASK_NAMES, make
+    from dalewm.planning.model_spec import load_world_model
+
+    try:
+        which = check_which(args.which.split(","))
+    except ValueError as exc:
+        raise InputError("--which", args.which, str(exc)) from exc
+    if args.task not in TASK_NAMES:
+        raise InputError("--task", args.task, f"unknown task; known: {', '.join(TASK_NAMES)}")
+    cfg = _config(args)
+    ds = open_dataset(args.dataset)
+    if ds.task != args.task:
+        raise InputError(args.dataset, "task", f"is a {ds.task} dataset, --task says {args.task}")
+    if args.checkpoint:
+        spec = {"kind": "checkpoint", "path": args.checkpoint}
+    else:
+        spec = {"kind": "oracle", "task": args.task, "dataset": args.dataset}
+    model, info = load_world_model(spec, "cpu")
+    if info.task != args.task:
+        raise InputError(args.checkpoint or "--model", "task", f"is a {info.task} model, --task says {args.task}")
+    task = make(ds.task, resolution=ds.resolution)
+    try:
+        subject = subject_for(ds, info, task)
+    finally:
+        task.close()
+        close = getattr(model, "close", None)
+        if close:
+            close()
+    lengths = ds.episode_length[subject.val_episodes]
+    if not (lengths > GOAL_OFFSET).any():
+        raise InputError(args.dataset, "episodes", f"no held-out episode is longer than the goal offset {GOAL_OFFSET}")
+    if "probes" in which and (lengths > PROBE_GOAL_OFFSET).sum() < 2:
+        raise InputError(args.dataset, "episodes", "the probes need at least 2 held-out episodes longer than "
+                                                   f"{PROBE_GOAL_OFFSET} steps (leave probes out of --which)")
+    return which, spec, ds, cfg
+
+
+class _Bars:
+    """One tqdm bar per stage on stderr."""
+
+    def __init__(self):
+        self.stage, self.bar = None, None
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        from tqdm import tqdm
+
+        if stage != self.stage:
+            self.close()
+            unit = "frame" if stage == "encode" else "pair"
+            self.stage, self.bar = stage, tqdm(total=total, desc=stage, unit=unit, file=sys.stderr, leave=False)
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        self.stage, self.bar = None, None
+
+
+def _clean(x):
+    """JSON-safe: NaN / Inf -> None, numpy scalars -> Python numbers."""
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if hasattr(x, "item") and not isinstance(x, (str, bytes)):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def as_json(results: dict) -> dict:
+    """Per diagnostic: metrics (value, n), the pair summaries and counts, and the pairs measured."""
+    out = {}
+    for name, res in results.items():
+        entry = {"metrics": {m: {"value": v.value, "n": v.n} for m, v in res.metrics.items()}}
+        for key in ("summary", "bound_holds", "bound_checked", "undefined"):
+            if key in res.attrs:
+                entry[key] = res.attrs[key]
+        if "pairs" in res.arrays:
+            entry["pairs"] = res.arrays["pairs"][1].tolist()
+        out[name] = entry
+    return _clean(out)
+
+
+def _note(res, metric: str) -> str:
+    summary = res.attrs.get("summary")
+    if summary and res.stage == "cem_stage":
+        summary = summary.get(metric.rsplit("_", 1)[-1])
+    if summary:
+        return (f"defined {summary['defined']}, undefined {summary['undefined']}, positive {summary['positive']}, "
+                f"low support (<{summary['low_support_below']} distinct real costs) {summary['low_support']}")
+    if res.stage == "margin" and metric == "margin_p":
+        return f"tau_a >= q(2p - 1) holds on {res.attrs['bound_holds']}/{res.attrs['bound_checked']} pairs"
+    return ""
+
+
+def table(results: dict) -> str:
+    rows = [("diagnostic", "metric", "value", "n", "")]
+    for name, res in results.items():
+        for metric, m in res.metrics.items():
+            value = f"{m.value:+.4f}" if math.isfinite(m.value) else "undefined"
+            rows.append((name, metric, value, str(m.n), _note(res, metric)))
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    return "\n".join(("  ".join(c.ljust(w) for c, w in zip(r[:4], widths)) + "  " + r[4]).rstrip() for r in rows)
+
+
+def run(args) -> int:
+    which, spec, ds, cfg = validate(args)
+    bars = _Bars()
+    try:
+        if args.in_process:
+            from dalewm.diagnostics.runner import run_local_spec
+
+            results = run_local_spec(which, spec, ds, cfg, progress=bars)
+        else:
+            import ray
+
+            from workers.diagnostics import run_diagnostics
+            from workers.runtime import init_ray
+
+            init_ray(num_cpus=args.workers)
+            gpus = 1 if ray.cluster_resources().get("GPU", 0) >= 1 else 0
+            results = run_diagnostics(spec, ds, which, cfg, workers=args.workers, progress=bars,
+                                      server_options={"num_gpus": gpus})
+    finally:
+        bars.close()
+    print(json.dumps(as_json(results), indent=2) if args.format == "json" else table(results))
+    return 0

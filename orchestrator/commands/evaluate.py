@@ -1,0 +1,109 @@
+"""``orchestrator evaluate``: online MPC success of one model on a dataset's held-out episodes.
+
+Prints the success rate per evaluation seed and the mean and std over seeds (percent; std with
+ddof 1 over seeds), with a progress bar over episodes on stderr. Every input is checked before Ray
+starts: a bad one is one line and exit code 2.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from dalewm.errors import InputError
+
+
+def register(sub) -> None:
+    p = sub.add_parser("evaluate", help="online MPC evaluation of a checkpoint (or the oracle)")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--checkpoint", help="a trained model checkpoint")
+    which.add_argument("--model", choices=["oracle"], help="'oracle': plan with the simulator itself")
+    p.add_argument("--task", required=True)
+    p.add_argument("--dataset", required=True, help="the dataset whose held-out split gives the episodes")
+    p.add_argument("--episodes", type=int, default=50, help="episodes per evaluation seed (default 50)")
+    p.add_argument("--eval-seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--workers", type=int, default=2, help="simulation workers (default 2)")
+    p.add_argument("--samples", type=int, default=300, help="CEM samples (default 300)")
+    p.add_argument("--iterations", type=int, default=30, help="CEM iterations (default 30)")
+    p.add_argument("--elites", type=int, default=30, help="CEM elites (default 30, at most --samples)")
+    p.add_argument("--split-seed", type=int, default=0, help="seed of the train/val split (default 0)")
+    p.add_argument("--format", choices=["table", "json"], default="table")
+    p.set_defaults(run=run)
+
+
+def validate(args):
+    """(model spec, CEMConfig) for valid arguments; InputError for the first bad one."""
+    from dalewm.data.dataset import open_dataset, split_episodes
+    from dalewm.data.episodes import select_start_goals
+    from dalewm.envs import TASK_NAMES
+    from dalewm.planning.cem import CEMConfig
+    from dalewm.planning.model_spec import model_info
+    from workers.evaluation import check_compatible
+
+    if args.task not in TASK_NAMES:
+        raise InputError("--task", args.task, f"unknown task; known: {', '.join(TASK_NAMES)}")
+    for name in ("episodes", "workers", "samples", "iterations"):
+        if getattr(args, name) < 1:
+            raise InputError(f"--{name}", str(getattr(args, name)), "must be at least 1")
+    if len(set(args.eval_seeds)) != len(args.eval_seeds):
+        raise InputError("--eval-seeds", " ".join(map(str, args.eval_seeds)), "repeats a seed")
+    try:
+        cem = CEMConfig(samples=args.samples, iterations=args.iterations, elites=min(args.elites, args.samples))
+    except ValueError as exc:
+        raise InputError("--samples/--elites", f"{args.samples}/{args.elites}", str(exc)) from exc
+    ds = open_dataset(args.dataset)
+    if ds.task != args.task:
+        raise InputError("--dataset", args.dataset, f"is a {ds.task} dataset, not {args.task}")
+    if args.checkpoint is not None:
+        if not Path(args.checkpoint).is_file():
+            raise InputError("--checkpoint", args.checkpoint, "no such file")
+        spec = {"kind": "checkpoint", "path": str(Path(args.checkpoint).resolve())}
+        where = "--checkpoint"
+    else:
+        spec = {"kind": "oracle", "task": args.task, "dataset": str(Path(args.dataset).resolve()),
+                "split_seed": args.split_seed}
+        where = "--model"
+    info = model_info(spec, where)
+    if info.task != args.task:
+        raise InputError(where, args.checkpoint or args.model, f"is a {info.task} model, not {args.task}")
+    split = split_episodes(ds.num_episodes, seed=args.split_seed)
+    check_compatible(info, ds, split, where)
+    try:
+        select_start_goals(ds, split.val, 1, 0, "evaluate")
+    except ValueError as exc:
+        raise InputError("--dataset", args.dataset, str(exc)) from exc
+    return spec, cem
+
+
+def run(args) -> int:
+    import torch
+    from tqdm import tqdm
+
+    from workers.evaluation import evaluate
+    from workers.runtime import init_ray
+
+    spec, cem = validate(args)
+    init_ray(num_cpus=args.workers)
+    total = args.episodes * len(args.eval_seeds)
+    with tqdm(total=total, desc=f"evaluate {args.task}", unit="ep", file=sys.stderr) as bar:
+        result = evaluate(spec, args.dataset, args.eval_seeds, args.episodes, args.workers, cem,
+                          progress=lambda done, _total: bar.update(done - bar.n), split_seed=args.split_seed,
+                          server_gpus=1.0 if torch.cuda.is_available() else 0.0)
+    attrs, metric = result.attrs, result.metrics["online_success"]
+    per_seed = dict(zip(attrs["eval_seeds"], attrs["online_success_per_seed"]))
+    model = args.checkpoint or args.model
+    if args.format == "json":
+        print(json.dumps({"model": model, "task": args.task, "episodes_per_seed": args.episodes,
+                          "online_success_per_seed": {str(k): v for k, v in per_seed.items()},
+                          "online_success_mean": metric.value, "online_success_std": attrs["online_success_std"],
+                          "n": metric.n, "unit": "percent"}))
+        return 0
+    print(f"online success of {model} on {args.task} ({args.episodes} episodes per seed, CEM "
+          f"{cem.samples} x {cem.iterations}, top {cem.elites})")
+    print(f"{'eval_seed':>9}  {'success %':>9}")
+    for seed, value in per_seed.items():
+        print(f"{seed:>9}  {value:>9.1f}")
+    print(f"{'mean':>9}  {metric.value:>9.1f}  std {attrs['online_success_std']:.1f} over {len(per_seed)} "
+          f"seed(s), n = {metric.n}")
+    return 0

@@ -1,0 +1,107 @@
+"""Validation on real tasks: the oracle is perfectly aligned, a model with random latents is not.
+
+The oracle's latent is the task state and its rollout the simulator, so its latent cost is the
+squared real cost: every defined Plan-Real and CEM-stage Spearman must be +1 and the margin check
+must give kappa = 1, eta = 0, p = 1. A model whose latents are noise must average Plan-Real ~ 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from dalewm.data.dataset import split_episodes
+from dalewm.diagnostics.config import DiagnosticsConfig
+from dalewm.diagnostics.runner import Subject, run_local, run_local_spec
+from dalewm.envs import make
+
+SMALL = DiagnosticsConfig(plan_real_pairs=8, candidates=32, cem_pairs=4, samples=48, iterations=6, elites=8,
+                          stage_candidates=16)
+
+
+def oracle_spec(ds) -> dict:
+    return {"kind": "oracle", "task": ds.task, "dataset": str(ds.path)}
+
+
+@pytest.mark.parametrize("fixture", ["tiny_tworoom", "tiny_pusht"])
+def test_oracle_is_perfectly_aligned(fixture, request):
+    ds = request.getfixturevalue(fixture)
+    res = run_local_spec(["plan_real", "cem_stage", "margin", "cost_range_ratio"], oracle_spec(ds), ds, SMALL)
+
+    rho = res["plan_real"].arrays["spearman"][1]
+    defined = np.isfinite(rho)
+    assert defined.sum() >= 6
+    np.testing.assert_allclose(rho[defined], 1.0, atol=1e-12)
+    assert res["plan_real"].metrics["plan_real_spearman"].value == pytest.approx(1.0)
+    assert res["plan_real"].metrics["plan_real_spearman"].n == defined.sum()
+    # The oracle's latent cost is exactly the squared real cost, candidate by candidate.
+    lat, real = res["plan_real"].arrays["latent_cost"][1], res["plan_real"].arrays["real_cost"][1]
+    np.testing.assert_allclose(lat, real ** 2, rtol=1e-9)
+
+    stages = res["cem_stage"].arrays["spearman"][1]
+    assert stages.shape == (4, 3)
+    np.testing.assert_allclose(stages[np.isfinite(stages)], 1.0, atol=1e-12)
+    for stage in ("random", "mid", "elite"):
+        assert res["cem_stage"].metrics[f"cem_stage_spearman_{stage}"].value == pytest.approx(1.0)
+
+    m = res["margin"]
+    np.testing.assert_allclose(m.arrays["kappa"][1], 1.0, rtol=1e-9)
+    np.testing.assert_allclose(m.arrays["eta"][1], 0.0, atol=1e-6 * real.max())
+    np.testing.assert_array_equal(m.arrays["p"][1], 1.0)
+    assert m.arrays["holds"][1].all()
+    assert m.metrics["margin_p"].value == 1.0 and m.metrics["margin_tau_a"].value == pytest.approx(1.0)
+    assert res["cost_range_ratio"].metrics["cost_range_ratio"].value > 1.0
+
+
+class RandomLatentModel:
+    """A deliberate fake: latents are noise, unrelated to frames or actions."""
+
+    latent_dim = 8
+    device = torch.device("cpu")
+
+    def __init__(self, block_dim: int, seed: int = 0):
+        self.block_dim = block_dim
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def encode(self, obs):
+        return torch.randn(len(obs), self.latent_dim, generator=self.gen)
+
+    def context(self, obs):
+        return self.encode(obs)
+
+    def rollout(self, context, actions):
+        r, s, h, _ = actions.shape
+        return torch.randn(r, s, h, self.latent_dim, generator=self.gen)
+
+
+def _subject(ds, name):
+    split = split_episodes(ds.num_episodes, 0)
+    task = make(ds.task, resolution=ds.resolution)
+    return task, Subject(ds, split.val, ds.norm_stats(split.train), task.action_low, task.action_high, name)
+
+
+def test_random_latents_give_plan_real_near_zero(tiny_tworoom):
+    task, subject = _subject(tiny_tworoom, "random")
+    cfg = DiagnosticsConfig(plan_real_pairs=30, candidates=64)
+    res = run_local(["plan_real"], RandomLatentModel(10), task, subject, cfg)["plan_real"]
+    rho = res.arrays["spearman"][1]
+    assert np.isfinite(rho).all()
+    # Under independence a 64-candidate Spearman has std ~ 1/sqrt(63) = 0.126; the mean of 30 ~ 0.023.
+    assert abs(res.metrics["plan_real_spearman"].value) < 0.12
+    assert 0.06 < res.attrs["summary"]["std"] < 0.25
+    assert 5 < res.attrs["summary"]["positive"] < 25
+
+
+def test_candidates_and_pairs_do_not_depend_on_the_model(tiny_tworoom):
+    task, subject = _subject(tiny_tworoom, "random")
+    cfg = DiagnosticsConfig(plan_real_pairs=5, candidates=16)
+    a = run_local(["plan_real"], RandomLatentModel(10, seed=1), task, subject, cfg)["plan_real"]
+    b = run_local(["plan_real"], RandomLatentModel(10, seed=2), task, subject, cfg)["plan_real"]
+    oracle = run_local_spec(["plan_real"], oracle_spec(tiny_tworoom), tiny_tworoom, cfg)["plan_real"]
+    np.testing.assert_array_equal(a.arrays["pairs"][1], b.arrays["pairs"][1])
+    np.testing.assert_array_equal(a.arrays["pairs"][1], oracle.arrays["pairs"][1])
+    # Same candidates from the same starts: identical real costs, whatever the model.
+    np.testing.assert_array_equal(a.arrays["real_cost"][1], b.arrays["real_cost"][1])
+    np.testing.assert_array_equal(a.arrays["real_cost"][1], oracle.arrays["real_cost"][1])
+    assert not np.array_equal(a.arrays["latent_cost"][1], b.arrays["latent_cost"][1])

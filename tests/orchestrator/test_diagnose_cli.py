@@ -1,0 +1,111 @@
+"""``orchestrator diagnose``: bad input is one line and exit 2 before Ray starts; good input prints metrics."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from dalewm.data.dataset import split_episodes
+from orchestrator.cli import main
+
+SMALL = ["--pairs", "3", "--candidates", "8", "--samples", "24", "--iterations", "3", "--elites", "4"]
+
+
+@pytest.fixture()
+def no_ray(monkeypatch):
+    """Fail loudly if the command gets as far as starting Ray."""
+    import workers.runtime
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("Ray was started for bad input")
+
+    monkeypatch.setattr(workers.runtime, "init_ray", refuse)
+
+
+@pytest.fixture(scope="module")
+def tworoom_checkpoint(tiny_tworoom, tmp_path_factory):
+    from dalewm.model.checkpoint import save_checkpoint
+    from dalewm.model.config import model_config, resolve_weights
+    from dalewm.model.world_model import LeWorldModel
+
+    split = split_episodes(tiny_tworoom.num_episodes, 0)
+    model = LeWorldModel(model_config("tiny"), tiny_tworoom.raw_action_dim, resolve_weights("lewm"), seed=0)
+    return str(save_checkpoint(tmp_path_factory.mktemp("ckpt") / "epoch_001.ckpt", model, preset="tiny",
+                               variant="lewm", norm=tiny_tworoom.norm_stats(split.train),
+                               dataset=tiny_tworoom.identity(), task="tworoom", epoch=1, global_step=0,
+                               train={"seed": 0}, split=split.to_dict()))
+
+
+def _bad_cases(tworoom, pusht, ckpt, tmp_path):
+    oracle = ["--model", "oracle", "--task", "tworoom", "--dataset", tworoom]
+    not_a_ckpt = tmp_path / "junk.ckpt"
+    not_a_ckpt.write_bytes(b"not a checkpoint")
+    return {
+        "unknown diagnostic": (oracle + ["--which", "plan_real,rank_magic"], "rank_magic"),
+        "missing checkpoint": (["--checkpoint", str(tmp_path / "none.ckpt"), "--task", "tworoom", "--dataset", tworoom],
+                               "no such file"),
+        "corrupt checkpoint": (["--checkpoint", str(not_a_ckpt), "--task", "tworoom", "--dataset", tworoom],
+                               "checkpoint"),
+        "missing dataset": (["--model", "oracle", "--task", "tworoom", "--dataset", str(tmp_path / "nothing")],
+                            "no such dataset"),
+        "dataset of another task": (["--model", "oracle", "--task", "tworoom", "--dataset", pusht], "pusht dataset"),
+        "checkpoint of another task": (["--checkpoint", ckpt, "--task", "pusht", "--dataset", pusht], "tworoom model"),
+        "unknown task": (["--model", "oracle", "--task", "snake", "--dataset", tworoom], "unknown task"),
+        "zero pairs": (oracle + ["--pairs", "0"], "--pairs"),
+        "negative samples": (oracle + ["--samples", "-3"], "--samples"),
+        "one candidate": (oracle + ["--candidates", "1"], "--candidates"),
+        "zero workers": (oracle + ["--workers", "0"], "--workers"),
+        "elites above samples": (oracle + ["--samples", "10", "--elites", "20"], "--elites"),
+        "probes without enough held-out episodes": (["--model", "oracle", "--task", "pusht", "--dataset", pusht],
+                                                    "probes"),
+    }
+
+
+CASES = ["unknown diagnostic", "missing checkpoint", "corrupt checkpoint", "missing dataset", "dataset of another task",
+         "checkpoint of another task", "unknown task", "zero pairs", "negative samples", "one candidate",
+         "zero workers", "elites above samples", "probes without enough held-out episodes"]
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_bad_input_is_one_line_and_exit_2_before_ray(case, no_ray, tiny_tworoom, tiny_pusht, tworoom_checkpoint,
+                                                      tmp_path, capsys):
+    argv, needle = _bad_cases(str(tiny_tworoom.path), str(tiny_pusht.path), tworoom_checkpoint, tmp_path)[case]
+    assert main(["diagnose", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("orchestrator diagnose: error:")
+    assert needle in err
+
+
+def test_argparse_errors_exit_2(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["diagnose", "--task", "tworoom", "--dataset", "x"])  # neither --checkpoint nor --model
+    assert exc.value.code == 2
+
+
+def test_oracle_in_process_json(tiny_tworoom, no_ray, capsys):
+    rc = main(["diagnose", "--model", "oracle", "--task", "tworoom", "--dataset", str(tiny_tworoom.path),
+               "--which", "plan_real,cem_stage,margin", "--in-process", "--format", "json", *SMALL])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["plan_real"]["metrics"]["plan_real_spearman"] == {"value": pytest.approx(1.0), "n": 3}
+    assert out["plan_real"]["summary"]["defined"] == 3 and len(out["plan_real"]["pairs"]) == 3
+    assert out["cem_stage"]["metrics"]["cem_stage_spearman_elite"]["value"] == pytest.approx(1.0)
+    assert out["margin"]["metrics"]["margin_p"]["value"] == 1.0 and out["margin"]["bound_holds"] == 3
+
+
+def test_checkpoint_through_ray_table(ray_session, tiny_tworoom, tworoom_checkpoint, capsys):
+    rc = main(["diagnose", "--checkpoint", tworoom_checkpoint, "--task", "tworoom", "--dataset",
+               str(tiny_tworoom.path), "--which", "plan_real,cost_range_ratio,disp_action_spearman",
+               "--workers", "1", *SMALL])
+    assert rc == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split() == ["diagnostic", "metric", "value", "n"]
+    metrics = {line.split()[1]: line.split() for line in lines[1:]}
+    assert set(metrics) == {"plan_real_spearman", "cost_range_ratio", "disp_action_spearman"}
+    # An untrained model's action conditioning is zero-initialised (AdaLN-zero): its latent costs may not
+    # vary at all, and such pairs are undefined and counted. Either way the 3 pairs are accounted for.
+    defined, undefined = map(int, re.search(r" defined (\d+), undefined (\d+)",
+                                            " ".join(metrics["plan_real_spearman"])).groups())
+    assert defined + undefined == 3 and metrics["plan_real_spearman"][3] == str(defined)

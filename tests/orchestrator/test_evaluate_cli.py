@@ -1,0 +1,95 @@
+"""``orchestrator evaluate``: a real oracle run, and bad input as one line with exit code 2 before Ray."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from orchestrator.cli import main
+
+SMALL = ["--samples", "24", "--iterations", "3", "--elites", "4"]
+
+
+def test_oracle_evaluation_prints_success_per_seed(ray_session, tiny_tworoom, capsys):
+    args = ["evaluate", "--model", "oracle", "--task", "tworoom", "--dataset", str(tiny_tworoom.path),
+            "--episodes", "3", "--eval-seeds", "4", "5", "--workers", "1", *SMALL]
+    assert main([*args, "--format", "json"]) == 0
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert sorted(out["online_success_per_seed"]) == ["4", "5"]
+    assert out["n"] == 6 and out["unit"] == "percent"
+    values = list(out["online_success_per_seed"].values())
+    assert out["online_success_mean"] == pytest.approx(sum(values) / 2)
+    assert all(any(abs(v - k * 100 / 3) < 1e-9 for k in range(4)) for v in values)  # 3 episodes per seed
+    assert "6/6" in captured.err  # the progress bar counts episodes on stderr
+    assert main(args) == 0
+    table = capsys.readouterr().out
+    assert "eval_seed" in table and "mean" in table and "std" in table
+
+
+def test_checkpoint_evaluation_runs(ray_session, tiny_tworoom, tmp_path, capsys):
+    from dalewm.data.dataset import split_episodes
+    from dalewm.model.checkpoint import save_checkpoint
+    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.world_model import LeWorldModel
+
+    split = split_episodes(tiny_tworoom.num_episodes, seed=0)
+    path = save_checkpoint(tmp_path / "tiny.ckpt", LeWorldModel(PRESETS["tiny"], 2, VARIANTS["dalewm"]), preset="tiny",
+                           variant="dalewm", norm=tiny_tworoom.norm_stats(split.train),
+                           dataset=tiny_tworoom.identity(), task="tworoom", epoch=1, global_step=1,
+                           train={"seed": 0}, split=split.to_dict())
+    assert main(["evaluate", "--checkpoint", str(path), "--task", "tworoom", "--dataset", str(tiny_tworoom.path),
+                 "--episodes", "2", "--eval-seeds", "0", "--workers", "1", *SMALL, "--format", "json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["n"] == 2 and list(out["online_success_per_seed"]) == ["0"]
+
+
+@pytest.fixture
+def no_ray(monkeypatch):
+    """Fails the test if the command starts Ray: bad input must be refused before."""
+    import workers.runtime
+
+    def refuse(*a, **k):
+        raise AssertionError("Ray was started for bad input")
+
+    monkeypatch.setattr(workers.runtime, "init_ray", refuse)
+
+
+def _bad(capsys, argv) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    return err
+
+
+def test_bad_input_is_one_line_and_exit_2(no_ray, tiny_tworoom, tmp_path, capsys):
+    ds = str(tiny_tworoom.path)
+    base = ["evaluate", "--task", "tworoom", "--dataset", ds]
+    assert "no such dataset" in _bad(capsys, ["evaluate", "--model", "oracle", "--task", "tworoom",
+                                              "--dataset", str(tmp_path / "nothing")])
+    assert "--episodes: 0" in _bad(capsys, [*base, "--model", "oracle", "--episodes", "0"])
+    assert "is a tworoom dataset, not pusht" in _bad(capsys, ["evaluate", "--model", "oracle", "--task", "pusht",
+                                                              "--dataset", ds])
+    assert "unknown task" in _bad(capsys, ["evaluate", "--model", "oracle", "--task", "maze", "--dataset", ds])
+    assert "no such file" in _bad(capsys, [*base, "--checkpoint", str(tmp_path / "missing.ckpt")])
+    (tmp_path / "junk.ckpt").write_bytes(b"not a checkpoint")
+    assert "junk.ckpt" in _bad(capsys, [*base, "--checkpoint", str(tmp_path / "junk.ckpt")])
+    assert "repeats a seed" in _bad(capsys, [*base, "--model", "oracle", "--eval-seeds", "1", "1"])
+    assert "--samples" in _bad(capsys, [*base, "--model", "oracle", "--samples", "0"])
+
+
+def test_a_checkpoint_for_another_task_is_refused(no_ray, tiny_tworoom, tmp_path, capsys):
+    from dalewm.data.dataset import split_episodes
+    from dalewm.model.checkpoint import save_checkpoint
+    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.world_model import LeWorldModel
+
+    split = split_episodes(tiny_tworoom.num_episodes, seed=0)
+    path = save_checkpoint(tmp_path / "pusht.ckpt", LeWorldModel(PRESETS["tiny"], 2, VARIANTS["lewm"]), preset="tiny",
+                           variant="lewm", norm=tiny_tworoom.norm_stats(split.train),
+                           dataset={"fingerprint": "elsewhere"}, task="pusht", epoch=1, global_step=1,
+                           train={"seed": 0}, split=split.to_dict())
+    err = _bad(capsys, ["evaluate", "--checkpoint", str(path), "--task", "tworoom", "--dataset",
+                        str(tiny_tworoom.path)])
+    assert "is a pusht model, not tworoom" in err

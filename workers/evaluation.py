@@ -1,0 +1,233 @@
+"""Online MPC evaluation of one model on one dataset, fanned out over simulation workers (SPEC 7).
+
+Per evaluation seed the episodes are a fixed list drawn from the held-out split
+(``dalewm.planning.mpc.evaluation_episodes``): the same for every model. They are cut into chunks;
+each free simulation worker takes a chunk and runs it in lock-step against one shared model server.
+Results are keyed by (eval_seed, episode), so re-running a chunk is harmless.
+
+Faults: a simulation worker that dies has its chunk re-run on a replacement worker; a chunk that
+fails because the model server was unreachable past its retries is re-run too (up to
+``max_failures`` of either). The model server itself restarts (``max_restarts``) and in-flight plan
+calls are re-issued (``max_task_retries``). The result holds exactly the planned episodes.
+
+``online_success`` is in percent (the paper's unit): the mean over evaluation seeds of each seed's
+success rate; n is the number of episodes behind it (seeds x episodes per seed).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+import ray
+
+from dalewm.data.dataset import Dataset, Split, open_dataset, split_episodes
+from dalewm.data.episodes import GOAL_OFFSET
+from dalewm.errors import InputError
+from dalewm.planning.actions import FRAMESKIP
+from dalewm.planning.cem import CEMConfig
+from dalewm.planning.model_spec import ModelInfo, check_spec, model_info
+from dalewm.planning.mpc import BUDGET, EpisodeResult, EpisodeSpec, evaluation_episodes
+from dalewm.results import StageResult
+from dalewm.version import code_version
+from workers.model_server import start_model_server
+from workers.sim_worker import SimWorker
+
+PAIR_FIELDS = ("episode", "start", "goal")
+
+
+def evaluation_plan(ds: Dataset, split: Split, eval_seeds: Sequence[int],
+                    episodes: int) -> dict[int, list[EpisodeSpec]]:
+    """eval_seed -> its fixed episode list (model-independent)."""
+    return {int(seed): evaluation_episodes(ds, split, int(seed), episodes) for seed in eval_seeds}
+
+
+def check_compatible(info: ModelInfo, ds: Dataset, split: Split, where: str = "model") -> None:
+    """An InputError if the model cannot be evaluated on ``ds`` (task, frame size, action size, split)."""
+    if info.task != ds.task:
+        raise InputError(where, "task", f"the model is for {info.task}, the dataset {ds.path} is {ds.task}")
+    if info.resolution is not None and info.resolution != ds.resolution:
+        raise InputError(where, "resolution", f"the model encodes {info.resolution} px frames, the dataset has "
+                                              f"{ds.resolution} px")
+    if info.block_dim != FRAMESKIP * ds.raw_action_dim:
+        raise InputError(where, "action", f"the model's action blocks have {info.block_dim} values, the dataset's "
+                                          f"{FRAMESKIP} x {ds.raw_action_dim}")
+    same_data = info.dataset_fingerprint is not None and info.dataset_fingerprint == ds.attrs.get("fingerprint")
+    if info.split and same_data and sorted(info.split.get("val", [])) != split.val.tolist():
+        raise InputError(where, "split", "the checkpoint was trained with another split of this dataset: the "
+                                         "evaluation episodes would not be held out (pass its split seed)")
+
+
+def spec_record(spec: dict, info: ModelInfo) -> dict:
+    """The JSON-able record of a model spec kept with the result."""
+    out = {k: (str(v) if isinstance(v, Path) else v) for k, v in spec.items() if k not in ("model", "norm")}
+    return out | {"name": info.name}
+
+
+def _chunks(specs: list[EpisodeSpec], size: int) -> list[list[EpisodeSpec]]:
+    return [specs[i:i + size] for i in range(0, len(specs), size)]
+
+
+def _is_unreachable_server(exc: Exception) -> bool:
+    cause = getattr(exc, "cause", None)
+    return isinstance(cause, ray.exceptions.RayActorError)
+
+
+def run_chunks(chunks: list[list[EpisodeSpec]], task: str, resolution: int, server, model_key: str, cem: CEMConfig,
+               info: ModelInfo, *, workers: int, budget: int, max_failures: int, name: str | None,
+               progress: Callable[[int, int], None] | None, report: dict) -> dict[tuple[int, int], EpisodeResult]:
+    """Run every chunk on ``workers`` simulation workers; returns one result per planned episode."""
+    expected = {spec.key for chunk in chunks for spec in chunk}
+    results: dict[tuple[int, int], EpisodeResult] = {}
+    generation = [0] * workers
+
+    def spawn(slot: int):
+        options = {"name": f"{name}/sim{slot}.{generation[slot]}"} if name else {}
+        generation[slot] += 1
+        return SimWorker.options(**options).remote(resolution=resolution, seed=slot)
+
+    pool = [spawn(slot) for slot in range(workers)]
+    # Start every worker's first chunk together: requests that arrive together are batched together,
+    # and lock-step workers that start in phase tend to stay in phase.
+    ray.get([actor.ready.remote() for actor in pool])
+    todo = deque(range(len(chunks)))
+    free = deque(range(workers))
+    in_flight: dict = {}
+    failures = 0
+    try:
+        while todo or in_flight:
+            while todo and free:
+                slot, c = free.popleft(), todo.popleft()
+                ref = pool[slot].run_episodes.remote(task, server, model_key, chunks[c], cem, info.norm, budget)
+                in_flight[ref] = (slot, c)
+            (ref,), _ = ray.wait(list(in_flight), num_returns=1)
+            slot, c = in_flight.pop(ref)
+            try:
+                out = ray.get(ref)
+            except ray.exceptions.RayTaskError as exc:  # raised inside the worker
+                if not _is_unreachable_server(exc) or failures >= max_failures:
+                    raise
+                failures += 1
+                report["server_failures"] = report.get("server_failures", 0) + 1
+                todo.appendleft(c)
+                free.append(slot)
+                continue
+            except ray.exceptions.RayActorError:  # the worker itself died
+                if failures >= max_failures:
+                    raise
+                failures += 1
+                report["worker_failures"] = report.get("worker_failures", 0) + 1
+                ray.kill(pool[slot], no_restart=True)
+                pool[slot] = spawn(slot)
+                todo.appendleft(c)
+                free.append(slot)
+                continue
+            for key, res in out.items():
+                if key in expected:
+                    results.setdefault(key, res)
+            free.append(slot)
+            if progress is not None:
+                progress(len(results), len(expected))
+    finally:
+        for actor in pool:
+            ray.kill(actor, no_restart=True)
+    missing = expected - set(results)
+    if missing:
+        raise RuntimeError(f"evaluation lost {len(missing)} episodes, e.g. {sorted(missing)[:3]}")
+    return results
+
+
+def evaluate(model_spec: dict, dataset_path, eval_seeds: Sequence[int] = (0, 1, 2), episodes: int = 50,
+             workers: int = 2, cem: CEMConfig = CEMConfig(), progress: Callable[[int, int], None] | None = None, *,
+             split_seed: int = 0, budget: int = BUDGET, server=None, model_key: str = "model",
+             server_gpus: float = 0.0, max_batch: int = 64, max_wait_ms: float = 50.0,
+             chunk_episodes: int | None = None, max_failures: int = 3, name: str | None = None,
+             report: dict | None = None) -> StageResult:
+    """Evaluate ``model_spec`` online on ``dataset_path``: ``episodes`` MPC episodes per evaluation seed.
+
+    Needs an initialised Ray. ``server``: an existing ModelServer holding the model under
+    ``model_key`` (else one is started for this evaluation and stopped afterwards). ``progress(done,
+    total)`` is called as episodes finish. ``max_wait_ms`` (default 50, for a server started here): how
+    long a batch waits after its first request for more; long enough to catch the other workers'
+    requests of the same lock-step round, short against a plan. ``name`` names the actors
+    (``name/server``, ``name/simK.G``).
+    ``report`` (a dict) receives run statistics that are not results: wall time, server statistics
+    and fault counts. Returns StageResult(stage='evaluate').
+    """
+    if episodes < 1:
+        raise InputError("--episodes", str(episodes), "must be at least 1")
+    if workers < 1:
+        raise InputError("--workers", str(workers), "must be at least 1")
+    seeds = [int(s) for s in eval_seeds]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise InputError("--eval-seeds", " ".join(map(str, seeds)), "needs at least one seed and no repeats")
+    check_spec(model_spec)
+    ds = open_dataset(dataset_path)
+    split = split_episodes(ds.num_episodes, seed=split_seed)
+    try:
+        plan = evaluation_plan(ds, split, seeds, episodes)
+    except ValueError as exc:
+        raise InputError(str(ds.path), "episodes", str(exc)) from exc
+    if server is None:  # refuse an unusable model before any actor starts
+        check_compatible(model_info(model_spec), ds, split)
+    report = report if report is not None else {}
+    t0 = time.perf_counter()
+    own_server = server is None
+    if own_server:
+        server = start_model_server({model_key: model_spec}, num_gpus=server_gpus, max_batch=max_batch,
+                                    max_wait_ms=max_wait_ms, name=f"{name}/server" if name else None)
+    try:
+        info: ModelInfo = ray.get(server.info.remote(model_key))
+        check_compatible(info, ds, split)
+        specs = [spec for seed in seeds for spec in plan[seed]]
+        size = chunk_episodes or max(1, min(-(-max_batch // workers), -(-len(specs) // workers)))
+        results = run_chunks(_chunks(specs, size), ds.task, ds.resolution, server, model_key, cem, info,
+                             workers=workers, budget=budget, max_failures=max_failures, name=name,
+                             progress=progress, report=report)
+        report["server"] = ray.get(server.stats.remote())
+    finally:
+        if own_server:
+            ray.kill(server, no_restart=True)
+    report["wall_s"] = time.perf_counter() - t0
+    return _stage_result(model_spec, info, ds, split, seeds, episodes, plan, results, cem, budget)
+
+
+def _stage_result(spec, info, ds, split, seeds, episodes, plan, results, cem, budget) -> StageResult:
+    shape = (len(seeds), episodes)
+    success = np.zeros(shape, dtype=bool)
+    steps = np.zeros(shape, dtype=np.int64)
+    cost = np.zeros(shape, dtype=np.float64)
+    pairs = np.zeros((*shape, len(PAIR_FIELDS)), dtype=np.int64)
+    for i, seed in enumerate(seeds):
+        for j, ep in enumerate(plan[seed]):
+            res = results[(seed, j)]
+            success[i, j], steps[i, j], cost[i, j] = res.success, res.steps_to_success, res.final_cost
+            pairs[i, j] = (ep.dataset_episode, ep.start, ep.goal)
+    per_seed = 100.0 * success.mean(axis=1)
+    out = StageResult(stage="evaluate")
+    dims = ("eval_seed", "episode")
+    out.add_array("success", dims, success)
+    out.add_array("steps_to_success", dims, steps)
+    out.add_array("final_cost", dims, cost)
+    out.add_array("pairs", (*dims, "pair_field"), pairs)
+    out.add_metric("online_success", float(per_seed.mean()), success.size)
+    out.attrs.update({
+        "unit": "percent",
+        "eval_seeds": seeds,
+        "episodes_per_seed": episodes,
+        "online_success_per_seed": per_seed.tolist(),
+        "online_success_std": float(per_seed.std(ddof=1)) if len(seeds) > 1 else 0.0,
+        "pair_fields": list(PAIR_FIELDS),
+        "model": spec_record(spec, info),
+        "task": ds.task,
+        "dataset": ds.identity(),
+        "split": {"seed": split.seed, "val_fraction": split.val_fraction, "val": split.val.tolist()},
+        "cem": cem.to_dict(),
+        "budget": budget,
+        "goal_offset": GOAL_OFFSET,
+        "code_version": code_version(),
+    })
+    return out
