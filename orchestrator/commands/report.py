@@ -1,0 +1,33 @@
+"""``orchestrator report --out DIR``: the Markdown report with the paper's tables and PNG figures."""
+
+from __future__ import annotations
+
+from orchestrator.commands.sweep import DEFAULT_STORE
+
+
+def register(sub) -> None:
+    p = sub.add_parser("report", help="write a Markdown report with tables and figures")
+    p.add_argument("--store", default=DEFAULT_STORE)
+    p.add_argument("--out", required=True)
+    p.add_argument("--sweep", action="append", default=None, help="only these sweeps (repeatable)")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from dalewm.errors import InputError
+    from orchestrator.report import write_report
+    from orchestrator.store import ResultStore
+
+    store = ResultStore(args.store)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError("--out", args.out, "exists and is not a directory")
+    names = {s["name"] for s in store.sweeps()}
+    for name in args.sweep or []:
+        if name not in names:
+            raise InputError("--sweep", name, f"no such sweep in the store; known: {', '.join(sorted(names))}")
+    path = write_report(store, out, args.sweep)
+    print(path)
+    return 0

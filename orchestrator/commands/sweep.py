@@ -1,0 +1,119 @@
+"""``orchestrator sweep SWEEP.yaml``: run a sweep on Ray into a result store (resuming a previous run)."""
+
+from __future__ import annotations
+
+import sys
+
+from dalewm.errors import InputError
+
+DEFAULT_STORE = "runs/store"
+
+
+def register(sub) -> None:
+    p = sub.add_parser("sweep", help="run a sweep file on Ray into the result store")
+    p.add_argument("sweep_file", metavar="SWEEP.yaml")
+    p.add_argument("--store", default=DEFAULT_STORE, help=f"result store directory (default {DEFAULT_STORE})")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--local", action="store_true", help="embedded Ray on this machine (the default)")
+    where.add_argument("--address", default=None, help="join the Ray cluster at ADDR")
+    p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the embedded Ray (default: all cores)")
+    p.add_argument("--preset", default=None, help="run at another model preset (e.g. small on CPUs)")
+    p.add_argument("--dry-run", action="store_true", help="print the job table and stop")
+    p.set_defaults(run=run)
+
+
+def job_table(graph, store_dir: str) -> str:
+    """One line per job: kind, id, state in the store (done / failed / to run), label."""
+    from pathlib import Path
+
+    from orchestrator.store import ResultStore
+
+    records = {}
+    if (Path(store_dir) / "zarr.json").exists():
+        records = ResultStore(store_dir).records()
+    lines = [f"{'kind':<9}  {'job id':<26}  {'state':<7}  label"]
+    for job in graph.jobs:
+        rec = records.get(job.id)
+        state = rec["state"] if rec else "to run"
+        lines.append(f"{job.kind:<9}  {job.id:<26}  {state:<7}  {job.label}")
+    todo = sum(1 for j in graph.jobs if (records.get(j.id) or {}).get("state") != "done")
+    lines.append(f"{len(graph.jobs)} jobs, {todo} to run")
+    return "\n".join(lines)
+
+
+def check_address(address: str, timeout_s: float = 5.0) -> None:
+    """Refuse an address where nothing answers, before Ray's own client retries for minutes."""
+    import socket
+
+    if address == "auto":
+        return
+    target = address.split("://", 1)[-1]
+    host, sep, port = target.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise InputError("--address", address, "expected HOST:PORT (or ray://HOST:PORT, or auto)")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise InputError("--address", address, f"no Ray cluster answers there ({exc.strerror or exc})") from None
+
+
+def execute(graph, store, ray, definition: dict, source: str, stream=None):
+    """Run ``graph`` on the initialised ``ray`` into ``store``; returns the scheduler's RunSummary."""
+    from orchestrator.jobs import Resources, reusable, runners
+    from orchestrator.scheduler import Demand, Scheduler
+    from orchestrator.status_view import StatusView
+
+    total = ray.cluster_resources()
+    capacity = Demand(float(total.get("CPU", 1)), float(total.get("GPU", 0)))
+    resources = Resources(graph, capacity)
+    key = store.write_sweep(graph, definition, source)
+    scheduler = Scheduler(graph, store, runners(resources), resources.demand, capacity,
+                          max_threads=max(2, int(capacity.cpus) + 2), reusable=reusable,
+                          view=StatusView(graph.sweep.name, store, stream=stream))
+    summary = scheduler.run()
+    store.finish_sweep_run(key, summary.exit_code, summary.counts())
+    return summary
+
+
+def run(args) -> int:
+    import dataclasses
+
+    from orchestrator.store import ResultStore
+    from orchestrator.sweep import expand, load_sweep
+
+    if args.num_cpus is not None and args.num_cpus < 1:
+        raise InputError("--num-cpus", str(args.num_cpus), "must be at least 1")
+    if args.address and args.num_cpus is not None:
+        raise InputError("--num-cpus", str(args.num_cpus), "only applies to the embedded (--local) Ray")
+    if args.preset is not None:
+        from orchestrator.sweep import preset_names
+
+        if args.preset not in preset_names():
+            raise InputError("--preset", args.preset, f"unknown preset; known: {', '.join(preset_names())}")
+    sweep = load_sweep(args.sweep_file, preset_override=args.preset)
+    graph = expand(sweep)
+    if args.dry_run:
+        print(job_table(graph, args.store))
+        return 0
+    store = ResultStore(args.store, writable=True)  # refuses a foreign / incompatible / unwritable store
+    if args.address:
+        check_address(args.address)
+
+    from workers.runtime import init_ray
+
+    ray = init_ray(num_cpus=args.num_cpus, address=args.address)  # an unreachable --address: exit 2, nothing written
+    store.create()
+    summary = execute(graph, store, ray, dataclasses.asdict(sweep), str(args.sweep_file))
+    from orchestrator.status_view import summary_text
+
+    sys.stderr.write(summary_text(graph, summary) + "\n")
+    agg = [j for j in graph.jobs if j.kind == "aggregate"]
+    if agg and summary.states.get(agg[0].id) in ("done", "skipped"):
+        rec = store.record(agg[0].id) or {}
+        report = (rec.get("outputs") or {}).get("report")
+        if report:
+            print(f"report: {report}")
+    print(f"store: {store.root} ({summary.counts().get('done', 0)} jobs run, "
+          f"{summary.counts().get('skipped', 0)} reused, {len(summary.errors)} failed)")
+    return summary.exit_code

@@ -1,0 +1,229 @@
+"""Runs a sweep's job graph: skips finished jobs, admits ready jobs while their resources fit, records
+every outcome through the store (the only writer), and blocks the dependants of a failed job.
+
+Jobs run in threads of the orchestrator process; the work itself happens in Ray tasks and actors that
+the job functions start. Admission control counts each running job's CPU and GPU demand against the
+cluster, so a training job that asks for a whole GPU waits for an evaluation's model server to finish
+instead of hanging behind it (SPEC 12: coexist where they fit, else run in phases).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from dataclasses import dataclass, field
+
+from dalewm.results import StageResult
+from orchestrator.store import DONE, FAILED, JobRecord, ResultStore, now, provenance
+from orchestrator.sweep import Job, JobGraph
+
+PENDING, RUNNING, SKIPPED, BLOCKED = "pending", "running", "skipped", "blocked"
+
+
+@dataclass
+class Outcome:
+    """What a job function returns: its results and the files it produced."""
+
+    stages: list[StageResult] = field(default_factory=list)
+    outputs: dict = field(default_factory=dict)
+    device: str | None = None
+
+
+@dataclass(frozen=True)
+class Demand:
+    cpus: float = 0.0
+    gpus: float = 0.0
+
+
+class JobContext:
+    """Handed to a job function: the store's paths, the graph, and a progress callback."""
+
+    def __init__(self, job: Job, graph: JobGraph, store: ResultStore, outputs: dict[str, dict],
+                 report: Callable[[str, str], None]):
+        self.job, self.graph, self.store = job, graph, store
+        self._outputs = outputs
+        self._report = report
+
+    def outputs_of(self, job_id: str) -> dict:
+        """Outputs (dataset path, checkpoint paths) of a finished upstream job."""
+        return self._outputs[job_id]
+
+    def progress(self, text: str) -> None:
+        self._report(self.job.id, text)
+
+
+Runner = Callable[[Job, JobContext], Outcome]
+
+
+@dataclass
+class RunSummary:
+    states: dict[str, str]            # job id -> done | failed | skipped (finished before) | blocked | pending
+    errors: dict[str, str]
+    wall_s: float
+    job_s: dict[str, float]           # time inside each job function that ran
+    intervals: list[tuple[float, float]] = field(default_factory=list)  # (start, end) of every job run
+
+    @property
+    def busy_s(self) -> float:
+        """Wall time during which at least one job function was running (the union of the intervals)."""
+        total, end = 0.0, float("-inf")
+        for a, b in sorted(self.intervals):
+            if b > end:
+                total += b - max(a, end)
+                end = b
+        return total
+
+    @property
+    def overhead_s(self) -> float:
+        """Wall time with no job running: start-up, scheduling gaps and store writes."""
+        return max(0.0, self.wall_s - self.busy_s)
+
+    def counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for s in self.states.values():
+            out[s] = out.get(s, 0) + 1
+        return out
+
+    @property
+    def exit_code(self) -> int:
+        return 1 if any(s in (FAILED, BLOCKED) for s in self.states.values()) else 0
+
+
+class Scheduler:
+    def __init__(self, graph: JobGraph, store: ResultStore, runners: dict[str, Runner],
+                 demands: Callable[[Job], Demand], capacity: Demand, *, max_threads: int = 8,
+                 reusable: Callable[[Job, dict], bool] | None = None, view=None):
+        self.graph, self.store, self.runners = graph, store, runners
+        self.demands, self.capacity = demands, capacity
+        self.max_threads = max_threads
+        self.reusable = reusable or (lambda job, record: True)
+        self.view = view
+        self.lock = threading.Lock()
+        self.states: dict[str, str] = {}
+        self.progress: dict[str, str] = {}
+        self.started: dict[str, float] = {}
+        self.errors: dict[str, str] = {}
+        self.outputs: dict[str, dict] = {}
+        self.job_s: dict[str, float] = {}
+        self.intervals: list[tuple[float, float]] = []
+
+    # -- bookkeeping ---------------------------------------------------------------------------------
+    def _report(self, job_id: str, text: str) -> None:
+        with self.lock:
+            self.progress[job_id] = text
+
+    def snapshot(self) -> dict:
+        """The live state, for the status view and ``STORE/status.json``."""
+        with self.lock:
+            by = self.graph.by_id()
+            running = {j: {"label": by[j].label, "kind": by[j].kind, "progress": self.progress.get(j, ""),
+                           "elapsed_s": round(time.monotonic() - self.started[j], 1)}
+                       for j, s in self.states.items() if s == RUNNING}
+            counts: dict[str, int] = {}
+            for s in self.states.values():
+                counts[s] = counts.get(s, 0) + 1
+            return {"counts": counts, "running": running, "total": len(self.states)}
+
+    def _fits(self, demand: Demand, in_use: Demand) -> bool:
+        cpu_ok = demand.cpus == 0 or in_use.cpus == 0 or in_use.cpus + demand.cpus <= self.capacity.cpus
+        gpu_ok = demand.gpus == 0 or in_use.gpus == 0 or in_use.gpus + demand.gpus <= self.capacity.gpus + 1e-9
+        return cpu_ok and gpu_ok
+
+    # -- running -------------------------------------------------------------------------------------
+    def run(self) -> RunSummary:
+        t0 = time.monotonic()
+        records = self.store.records()
+        for job in self.graph.jobs:
+            rec = records.get(job.id)
+            if rec is not None and rec.get("state") == DONE and self.reusable(job, rec):
+                self.states[job.id] = SKIPPED
+                self.outputs[job.id] = rec.get("outputs", {})
+            else:
+                self.states[job.id] = PENDING
+        if self.view is not None:
+            self.view.start(self)
+        futures: dict[Future, Job] = {}
+        in_use = Demand()
+        self.store.start_writer()
+        try:
+            with ThreadPoolExecutor(max_workers=self.max_threads, thread_name_prefix="job") as pool:
+                while True:
+                    self._block_failed_dependants()
+                    ready = [j for j in self.graph.jobs if self.states[j.id] == PENDING and self._deps_done(j)]
+                    for job in ready:
+                        d = self.demands(job)
+                        if not self._fits(d, in_use) or len(futures) >= self.max_threads:
+                            continue
+                        if job.kind == "aggregate" and self.store.pending_writes():
+                            self.store.flush()  # the aggregate reads the store
+                        in_use = Demand(in_use.cpus + d.cpus, in_use.gpus + d.gpus)
+                        with self.lock:
+                            self.states[job.id] = RUNNING
+                            self.started[job.id] = time.monotonic()
+                        futures[pool.submit(self._execute, job)] = job
+                    if not futures:
+                        break
+                    done, _ = wait(list(futures), timeout=1.0, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        job = futures.pop(fut)
+                        d = self.demands(job)
+                        in_use = Demand(in_use.cpus - d.cpus, in_use.gpus - d.gpus)
+                        self._finish(job, fut.result())
+        finally:
+            try:
+                self.store.stop_writer()  # every record written before the sweep returns
+            finally:
+                if self.view is not None:
+                    self.view.stop()
+        return RunSummary(dict(self.states), dict(self.errors), time.monotonic() - t0, dict(self.job_s),
+                          [(max(a, t0) - t0, b - t0) for a, b in self.intervals])
+
+    def _deps_done(self, job: Job) -> bool:
+        return all(self.states[d] in (DONE, SKIPPED) for d in job.deps)
+
+    def _block_failed_dependants(self) -> None:
+        changed = True
+        while changed:
+            changed = False
+            for job in self.graph.jobs:
+                if self.states[job.id] == PENDING and any(self.states[d] in (FAILED, BLOCKED) for d in job.deps):
+                    self.states[job.id] = BLOCKED
+                    changed = True
+
+    def _execute(self, job: Job) -> tuple[Outcome | None, str | None, str, float]:
+        started = now()
+        t = time.monotonic()
+        ctx = JobContext(job, self.graph, self.store, self.outputs, self._report)
+        try:
+            outcome = self.runners[job.kind](job, ctx)
+            error = None
+        except Exception as exc:  # noqa: BLE001 - any failure of a job is recorded, the sweep goes on
+            text = "".join(traceback.format_exception(exc)[-12:])
+            outcome, error = None, f"{exc.__class__.__name__}: {exc}\n{text}"
+        with self.lock:
+            self.intervals.append((t, time.monotonic()))
+        return outcome, error, started, time.monotonic() - t
+
+    def _finish(self, job: Job, result: tuple[Outcome | None, str | None, str, float]) -> None:
+        outcome, error, started, dt = result
+        self.job_s[job.id] = dt
+        state = DONE if error is None else FAILED
+        record = JobRecord(
+            id=job.id, kind=job.kind, label=job.label, config=job.config, deps=list(job.deps), state=state,
+            started=started, finished=now(), duration_s=round(dt, 3), error=error,
+            provenance=provenance(outcome.device if outcome else None),
+            outputs=outcome.outputs if outcome else {},
+        )
+        self.store.add(record, outcome.stages if outcome else [])
+        with self.lock:
+            self.states[job.id] = state
+            self.progress.pop(job.id, None)
+            if error is not None:
+                self.errors[job.id] = error
+            else:
+                self.outputs[job.id] = outcome.outputs
+        if self.view is not None:
+            self.view.job_finished(job, state, dt, error)

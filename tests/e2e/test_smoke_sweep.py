@@ -1,0 +1,68 @@
+"""sweeps/smoke.yaml end to end in local mode on the shared 2-CPU Ray session: collect, train, evaluate,
+diagnose, aggregate and report; then a re-run reuses everything, and the query commands read the store."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import xarray as xr
+
+from orchestrator.cli import main
+from orchestrator.store import ResultStore
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def smoke_store(ray_session, tmp_path_factory):
+    store = tmp_path_factory.mktemp("smoke") / "store"
+    rc = main(["sweep", str(REPO / "sweeps" / "smoke.yaml"), "--store", str(store)])
+    assert rc == 0
+    return store
+
+
+def test_every_job_is_done_and_every_array_opens_with_xarray(smoke_store):
+    store = ResultStore(smoke_store)
+    records = store.records()
+    (sweep,) = store.sweeps()
+    assert {j["id"] for j in sweep["jobs"]} == set(records)
+    assert all(r["state"] == "done" for r in records.values()), [r["error"] for r in records.values() if r["error"]]
+    kinds = {r["kind"] for r in records.values()}
+    assert kinds == {"collect", "train", "evaluate", "diagnose", "aggregate"}
+    for job_id, rec in records.items():
+        for stage in rec["stages"]:
+            ds = xr.open_zarr(str(smoke_store), group=store.stage_path(job_id, stage), consolidated=False)
+            assert len(ds.variables) > 0
+    tasks = {r["config"]["task"] for r in records.values() if r["kind"] == "evaluate"}
+    assert tasks == {"tworoom", "reacher"}
+
+
+def test_the_report_is_written_with_tables_and_figures(smoke_store):
+    report = smoke_store / "reports" / "smoke" / "report.md"
+    text = report.read_text()
+    assert "### Online success (%)" in text and "reacher" in text and "tworoom" in text
+    assert "Plan-Real Spearman (tworoom)" in text and "### Figures" in text
+    assert (smoke_store / "reports" / "smoke" / "smoke_learning_curves.png").is_file()
+
+
+def test_a_rerun_reuses_every_finished_job(smoke_store, capsys):
+    before = {k: v["finished"] for k, v in ResultStore(smoke_store).records().items()}
+    assert main(["sweep", str(REPO / "sweeps" / "smoke.yaml"), "--store", str(smoke_store)]) == 0
+    assert "0 jobs run" in capsys.readouterr().out
+    assert {k: v["finished"] for k, v in ResultStore(smoke_store).records().items()} == before
+
+
+def test_status_query_and_compare_read_the_store(smoke_store, capsys, tmp_path):
+    assert main(["status", "--store", str(smoke_store)]) == 0
+    assert "smoke" in capsys.readouterr().out
+    assert main(["query", "--store", str(smoke_store), "--metric", "online_success", "--format", "json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert {r["eval_seed"] for r in rows} == {0, 1} and {r["epoch"] for r in rows} == {1, 2}
+    assert main(["compare", "--store", str(smoke_store), "--baseline", "lewm", "--metric", "plan_real_spearman",
+                 "--format", "csv"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("sweep,task,epoch,metric,variant") and len(lines) > 1
+    assert main(["report", "--store", str(smoke_store), "--out", str(tmp_path / "r")]) == 0
+    assert (tmp_path / "r" / "report.md").is_file()

@@ -1,0 +1,94 @@
+"""A store filled with StageResults built in the test: isolates the store, queries and report from the
+science (the numbers are arbitrary but deterministic, shaped like the real stages)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dalewm.results import StageResult
+from orchestrator.store import DONE, JobRecord, ResultStore, now, provenance
+from orchestrator.sweep import expand, parse_sweep
+
+SWEEP = {
+    "name": "synth", "task": "pusht", "preset": "tiny",
+    "dataset": {"episodes": 6, "max_steps": 40},
+    "variants": {"lewm": {}, "dalewm": {"beta": [0.03, 0.3]}},
+    "train": {"seeds": [0, 1], "epochs": 2, "checkpoints": "all"},
+    "evaluate": {"episodes": 4, "seeds": [0, 1], "cem": {"samples": 16, "iterations": 2, "elites": 4}},
+    "diagnostics": {"run": ["plan_real"], "plan_real_pairs": 5, "candidates": 8},
+}
+PAIRS = np.array([[0, 1, 25], [0, 3, 27], [1, 0, 24], [1, 2, 26], [2, 5, 29]])
+
+
+def _shift(job) -> float:
+    return {"lewm": 0.0, "no_sigreg": -0.2}.get(job.config["variant"], job.config["beta"])
+
+
+def train_stage(job) -> StageResult:
+    r = StageResult("train")
+    epochs = np.arange(1, job.config["epochs"] + 1)
+    r.add_array("epoch", ("epoch",), epochs)
+    r.add_array("loss_total", ("epoch",), 1.0 / epochs + _shift(job))
+    r.add_array("loss_pred", ("epoch",), 0.5 / epochs)
+    r.add_metric("loss_total", 1.0 / epochs[-1], 10)
+    return r
+
+
+def evaluate_stage(job, train_job) -> StageResult:
+    rng = np.random.default_rng(train_job.config["seed"] * 10 + job.config["epoch"])
+    p = 0.3 + _shift(train_job)
+    success = (rng.random((len(job.config["seeds"]), job.config["episodes"])) < p).astype(np.int8)
+    r = StageResult("evaluate")
+    r.add_array("eval_seed", ("eval_seed",), np.asarray(job.config["seeds"]))
+    r.add_array("success", ("eval_seed", "episode"), success)
+    r.add_metric("online_success", 100.0 * success.mean(), success.size)
+    r.attrs["eval_seeds"] = list(job.config["seeds"])
+    return r
+
+
+def plan_real_stage(job, train_job, undefined: int | None = None) -> StageResult:
+    rng = np.random.default_rng(100 + train_job.config["seed"])
+    rho = np.clip(rng.normal(0.2, 0.1, len(PAIRS)) + _shift(train_job), -1, 1)
+    if undefined is not None:
+        rho[undefined] = np.nan
+    r = StageResult("plan_real")
+    r.add_array("pairs", ("pair", "pair_field"), PAIRS)
+    r.add_array("spearman", ("pair",), rho)
+    r.add_array("real_distinct", ("pair",), np.full(len(PAIRS), 1 if job.config["task"] == "cube" else 8))
+    r.add_array("latent_cost", ("pair", "candidate"), rng.random((len(PAIRS), 8)))
+    ok = np.isfinite(rho)
+    r.add_metric("plan_real_spearman", rho[ok].mean(), int(ok.sum()))
+    r.attrs["settings"] = {"candidates": 8}
+    return r
+
+
+def cost_range_stage(train_job) -> StageResult:
+    ratio = np.full(len(PAIRS), 1.005 if train_job.config["variant"] == "no_sigreg" else 4.0)
+    r = StageResult("cost_range_ratio")
+    r.add_array("pairs", ("pair", "pair_field"), PAIRS)
+    r.add_array("ratio", ("pair",), ratio)
+    r.add_metric("cost_range_ratio", ratio.mean(), len(ratio))
+    return r
+
+
+def fill(store_dir, undefined_in_lewm: int | None = None, sweep: dict = SWEEP) -> tuple[ResultStore, object]:
+    """Write every job of the synthetic sweep as done, with the stages above."""
+    graph = expand(parse_sweep(dict(sweep), "synth.yaml"))
+    store = ResultStore(store_dir, writable=True)
+    store.create()
+    store.write_sweep(graph, sweep, "synth.yaml")
+    by = graph.by_id()
+    for job in graph.jobs:
+        stages = []
+        if job.kind == "train":
+            stages = [train_stage(job)]
+        elif job.kind == "evaluate":
+            stages = [evaluate_stage(job, by[job.config["train"]])]
+        elif job.kind == "diagnose":
+            t = by[job.config["train"]]
+            und = undefined_in_lewm if t.config["variant"] == "lewm" else None
+            stages = [plan_real_stage(job, t, und), cost_range_stage(t)]
+        store.add(JobRecord(job.id, job.kind, job.label, job.config, list(job.deps), DONE, now(), now(), 0.1,
+                            provenance=provenance()), stages)
+    store.flush()
+    return store, graph

@@ -1,0 +1,137 @@
+"""Sweep files: validation (one InputError naming file, field and reason), expansion and job identity."""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import pytest
+import yaml
+
+from dalewm.errors import InputError
+from orchestrator.sweep import expand, load_sweep, parse_sweep
+
+SWEEPS = Path(__file__).resolve().parents[2] / "sweeps"
+
+BASE = {
+    "name": "t", "task": "pusht", "preset": "tiny",
+    "dataset": {"episodes": 6, "max_steps": 40},
+    "variants": {"lewm": {}, "dalewm": {"beta": [0.03, 0.3]}},
+    "train": {"seeds": [0, 1], "epochs": 2, "checkpoints": "all"},
+    "evaluate": {"episodes": 2, "seeds": [0], "cem": {"samples": 16, "iterations": 2, "elites": 4}},
+    "diagnostics": {"run": ["plan_real"], "plan_real_pairs": 3, "candidates": 8},
+}
+
+
+def parsed(**changes):
+    data = {**BASE, **changes}
+    return parse_sweep(data, "t.yaml")
+
+
+def refused(data, field_part: str):
+    with pytest.raises(InputError) as info:
+        parse_sweep(data, "t.yaml")
+    assert info.value.where == "t.yaml"
+    assert field_part in info.value.field, info.value
+    return info.value
+
+
+@pytest.mark.parametrize("name", ["beta", "variants", "cross_env", "learning_curve", "alpha", "smoke"])
+def test_every_shipped_sweep_file_expands(name):
+    try:
+        sweep = load_sweep(SWEEPS / f"{name}.yaml")
+    except InputError as exc:
+        if "no implementation" in exc.reason or "unknown policy 'expert' for task 'cube'" in exc.reason:
+            pytest.skip(f"a task of {name}.yaml is not in this checkout: {exc}")
+        raise
+    graph = expand(sweep)
+    kinds = Counter(j.kind for j in graph.jobs)
+    assert kinds["collect"] == len(sweep.task_list) and kinds["aggregate"] == 1
+    assert len({j.id for j in graph.jobs}) == len(graph.jobs)
+
+
+def test_beta_sweep_has_the_issue_shape():
+    sweep = load_sweep(SWEEPS / "beta.yaml")
+    graph = expand(sweep)
+    trains = graph.of_kind("train")
+    assert len(trains) == (1 + 3) * 3
+    assert sorted({j.config["beta"] for j in trains if j.config["variant"] == "dalewm"}) == [0.03, 0.1, 0.3]
+    ev = graph.of_kind("evaluate")[0].config
+    assert (ev["episodes"], ev["seeds"], ev["cem"]["samples"]) == (50, [0, 1, 2], 300)
+    assert graph.of_kind("diagnose")[0].config["run"] == ["plan_real", "cem_stage"]
+
+
+def test_expansion_orders_jobs_after_their_inputs_and_crosses_grids():
+    graph = expand(parsed())
+    seen = set()
+    for job in graph.jobs:
+        assert set(job.deps) <= seen
+        seen.add(job.id)
+    kinds = Counter(j.kind for j in graph.jobs)
+    assert kinds == {"collect": 1, "train": 3 * 2, "evaluate": 3 * 2 * 2, "diagnose": 3 * 2 * 2, "aggregate": 1}
+    lewm = [j for j in graph.of_kind("train") if j.config["variant"] == "lewm"][0].config
+    assert (lewm["lambda_sig"], lewm["alpha"], lewm["beta"]) == (0.09, 0.0, 0.0)
+    assert graph.resolutions == {"pusht": 32}  # the tiny preset's resolution
+
+
+def test_identity_is_stable_and_changes_with_configuration_only():
+    a, b = expand(parsed()), expand(parsed())
+    assert [j.id for j in a.jobs] == [j.id for j in b.jobs]
+    renamed = expand(parsed(name="other", resources={"sim_workers": 5}))
+    assert [j.id for j in renamed.jobs if j.kind != "aggregate"] == [j.id for j in a.jobs if j.kind != "aggregate"]
+    more = expand(parsed(train={"seeds": [0, 1], "epochs": 3, "checkpoints": [1, 2]}))
+    assert not {j.id for j in more.jobs if j.kind != "collect"} & {j.id for j in a.jobs}
+    assert more.of_kind("collect")[0].id == a.of_kind("collect")[0].id  # same data, reused
+    explicit = expand(parsed(variants={"lewm": {}, "dalewm": {"beta": [0.03, 0.3], "alpha": 0.1}}))
+    assert [j.id for j in explicit.jobs if j.kind != "aggregate"] == [j.id for j in a.jobs if j.kind != "aggregate"]
+
+
+def test_preset_override_replaces_the_preset_and_its_resolution():
+    sweep = parse_sweep({**BASE, "preset": "paper", "dataset": {"episodes": 6, "resolution": 224}}, "t.yaml",
+                        preset_override="tiny")
+    assert sweep.preset == "tiny" and expand(sweep).resolutions["pusht"] == 32
+
+
+@pytest.mark.parametrize("change, field", [
+    ({"bogus": 1}, "bogus"),
+    ({"task": "mars"}, "task"),
+    ({"variants": {"lewm": {}, "dalewm_xl": {}}}, "variants.dalewm_xl"),
+    ({"variants": {"lewm": {"beta": 0.1}}}, "variants.lewm.beta"),
+    ({"variants": {"lewm": {}, "dalewm": {"beta": [-0.1]}}}, "variants.dalewm.beta"),
+    ({"train": {"seeds": [0], "epochs": -1}}, "train.epochs"),
+    ({"train": {"seeds": [0], "epochs": 2, "checkpoints": [3]}}, "train.checkpoints"),
+    ({"evaluate": {"episodes": -5}}, "evaluate.episodes"),
+    ({"evaluate": {"cem": {"samples": 4, "elites": 8}}}, "evaluate.cem"),
+    ({"dataset": {"episodes": "many"}}, "dataset.episodes"),
+    ({"diagnostics": {"run": ["plan_real", "astrology"]}}, "diagnostics.run[1]"),
+    ({"diagnostics": {"run": ["plan_real"], "candidates": 1}}, "diagnostics"),
+    ({"diagnostics": {"run": [], "nonsense": 3}}, "diagnostics.nonsense"),
+    ({"baseline": "no_sigreg"}, "baseline"),
+    ({"preset": "huge"}, "preset"),
+    ({"resources": {"sim_workers": 0}}, "resources.sim_workers"),
+])
+def test_bad_input_is_one_error_naming_the_field(change, field):
+    err = refused({**BASE, **change}, field)
+    assert "\n" not in str(err) and str(err).startswith("t.yaml: ")
+
+
+def test_malformed_yaml_and_missing_files(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nvariants: [lewm\n")
+    with pytest.raises(InputError, match="malformed YAML at line"):
+        load_sweep(bad)
+    with pytest.raises(InputError, match="no such sweep file"):
+        load_sweep(tmp_path / "absent.yaml")
+    listing = tmp_path / "list.yaml"
+    listing.write_text(yaml.safe_dump([1, 2]))
+    with pytest.raises(InputError, match="mapping"):
+        load_sweep(listing)
+
+
+def test_a_task_without_implementation_is_refused(monkeypatch):
+    import orchestrator.sweep as sweep_mod
+
+    monkeypatch.setattr(sweep_mod, "_implemented_tasks",
+                        lambda: {"pusht": "has no implementation in this checkout (module x is missing)"})
+    err = refused(BASE, "task")
+    assert "no implementation" in err.reason
