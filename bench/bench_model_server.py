@@ -24,7 +24,6 @@ import argparse
 import os
 import sys
 import tempfile
-import time
 
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")

@@ -36,12 +36,13 @@ from dalewm.results import StageResult
 from dalewm.training.config import TrainConfig
 from dalewm.training.data import train_loader, val_loader
 from dalewm.training.module import NonFiniteLossError, WorldModelModule
-from dalewm.training.progress import StderrProgressBar
+from dalewm.training.progress import ProgressFile, StderrProgressBar
 from dalewm.training.recorder import CSV_NAME, EpochRecorder
 from dalewm.version import code_version
 
 RESULT_NAME = "train_result.json"
 CONFIG_NAME = "train_config.json"
+PROGRESS_NAME = "progress.json"  # live step counter for the orchestrator's status view
 
 __all__ = ["TrainConfig", "TrainResult", "NonFiniteLossError", "fit", "read_train_result", "checkpoint_path"]
 
@@ -236,7 +237,8 @@ def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, on_epoch: Callable[[dic
             limit_train_batches=steps_per_epoch, limit_val_batches=cfg.max_val_steps or 1.0, num_sanity_val_steps=0,
             gradient_clip_val=mcfg.grad_clip, gradient_clip_algorithm="norm", logger=False,
             enable_checkpointing=False, enable_model_summary=False, enable_progress_bar=cfg.progress,
-            use_distributed_sampler=False, callbacks=[StderrProgressBar(), recorder] if cfg.progress else [recorder],
+            use_distributed_sampler=False,
+            callbacks=([StderrProgressBar()] if cfg.progress else []) + [recorder, ProgressFile(out / PROGRESS_NAME)],
         )
         trainer.fit(module, loader, val_loader(val_clips, mcfg.batch_size, cfg.num_workers) if val_clips else None)
     if trainer.interrupted or len(recorder.rows) != cfg.epochs:
@@ -274,11 +276,12 @@ def _result(cfg: TrainConfig, resolved: dict, recorder: EpochRecorder, out: Path
         "split_seed": cfg.split_seed, "task": resolved["task"], "dataset": resolved["dataset"],
         "code_version": resolved["code_version"], "wall_seconds": wall,
         "checkpoints": {str(e): str(p) for e, p in recorder.checkpoints.items()},
+        # throughput is a measurement of the machine, not a result: attrs, so reruns store equal arrays
+        "epoch_clips_per_second": [float(r["clips_per_second"]) for r in rows],
+        "epoch_cpu_seconds": [float(r["cpu_seconds"]) for r in rows],
     })
     stage.add_array("epoch", ("epoch",), np.arange(1, len(rows) + 1))
     stage.add_array("steps", ("epoch",), np.asarray(steps))
-    stage.add_array("clips_per_second", ("epoch",), np.asarray([float(r["clips_per_second"]) for r in rows]))
-    stage.add_array("cpu_seconds", ("epoch",), np.asarray([float(r["cpu_seconds"]) for r in rows]))
     for n, v in losses.items():
         if len(v) == len(rows):
             stage.add_array(n, ("epoch",), np.asarray(v))

@@ -105,6 +105,17 @@ def _epochs_done(out: Path) -> int:
         return 0
 
 
+def _train_progress(out: Path, epochs: int) -> str:
+    from dalewm.train import PROGRESS_NAME
+    from dalewm.training.progress import read_progress
+
+    live = read_progress(out / PROGRESS_NAME)
+    epoch = min(epochs, _epochs_done(out) + 1)
+    if live and int(live.get("epoch", 0)) == epoch:
+        return f"epoch {epoch}/{epochs} step {live['step']}/{live['steps']} loss {live['loss']:.4g}"
+    return f"epoch {epoch}/{epochs}"
+
+
 def run_train(resources: Resources):
     def run(job: Job, ctx: JobContext) -> Outcome:
         import ray
@@ -118,7 +129,7 @@ def run_train(resources: Resources):
             train_config(job, dataset, out))
         epochs = job.config["epochs"]
         while not ray.wait([ref], timeout=1.0)[0]:
-            ctx.progress(f"epoch {min(epochs, _epochs_done(out) + 1)}/{epochs}")
+            ctx.progress(_train_progress(out, epochs))
         result = TrainResult.from_dict(ray.get(ref))
         stage = result.stage
         stage.attrs.setdefault("clips_per_second", result.clips_per_second)

@@ -439,11 +439,13 @@ def write_report(store: ResultStore, out: str | Path, sweeps: list[str] | None =
     baseline_of = {s["name"]: s.get("baseline", "lewm") for s in defs}
     tables = Tables(store, [s["name"] for s in defs], baseline_of)
     records = store.records()
-    lines = [f"# DA-LeWM sweep report", "", f"Store `{store.root}`, written {now()}.", ""]
+    lines = ["# DA-LeWM sweep report", "", f"Store `{store.root}`, written {now()}.", ""]
     for sdef in defs:
         name, baseline = sdef["name"], baseline_of[sdef["name"]]
         states = defaultdict(int)
         for job in sdef["jobs"]:
+            if job.get("kind") == "aggregate":
+                continue  # the report is being written by that very job
             rec = records.get(job["id"])
             states[rec["state"] if rec else "missing"] += 1
         d = sdef.get("definition", {})

@@ -415,7 +415,7 @@ def _check_variants(sweep: Sweep, where: str) -> None:
                 except InputError as exc:
                     raise InputError(where, sub, exc.reason) from None
                 if float(v) == 0.0 and key != "lambda_sig":
-                    raise InputError(where, sub, f"0 removes the head: use the variant without it instead")
+                    raise InputError(where, sub, "0 removes the head: use the variant without it instead")
             if len(set(map(float, vals))) != len(vals):
                 raise InputError(where, f"{path}.{key}", "lists a value twice")
     if sweep.baseline not in sweep.variants:

@@ -46,3 +46,29 @@ def tiny_tworoom(tmp_path_factory):
 def tiny_pusht(tmp_path_factory):
     """12 random-policy PushT episodes of 40 steps at 32 px (cheap; for layout and plumbing tests)."""
     return _collect(tmp_path_factory, "pusht", "random", 12, 32, 40)
+
+
+def perturbed_tiny_lewm(seed: int = 0):
+    """The tiny LeWM with perturbed weights, as a planner world model.
+
+    An untrained AdaLN-zero predictor ignores its actions (the gates start at zero), which would make
+    every candidate cost the same; perturbing the weights gives a model whose plans depend on actions.
+    """
+    import torch
+
+    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.latent_world_model import LatentWorldModel
+    from dalewm.model.world_model import LeWorldModel
+
+    module = LeWorldModel(PRESETS["tiny"], 2, VARIANTS["lewm"], seed=seed)
+    gen = torch.Generator().manual_seed(seed + 100)
+    with torch.no_grad():
+        for p in module.parameters():
+            p.add_(0.3 * torch.randn(p.shape, generator=gen))
+    return LatentWorldModel(module)
+
+
+@pytest.fixture(scope="session")
+def perturbed_tiny_model():
+    """Factory: ``perturbed_tiny_model(seed=0)`` -> a tiny LeWM planner model that responds to actions."""
+    return perturbed_tiny_lewm

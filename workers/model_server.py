@@ -126,7 +126,7 @@ class ModelServer:
         model = self._model(key)
 
         def run():
-            cands = torch.as_tensor(np.asarray(candidates, dtype=np.float32))
+            cands = torch.from_numpy(np.array(candidates, dtype=np.float32))  # a copy: Ray hands read-only arrays
             per_call = self._per_call[key]
             ctx = context_grouped(model, start, per_call)
             cost = goal_cost(model, ctx, encode_grouped(model, goal, per_call), per_call)
@@ -139,7 +139,7 @@ class ModelServer:
         model = self._model(key)
 
         def run():
-            cands = torch.as_tensor(np.asarray(candidates, dtype=np.float32))
+            cands = torch.from_numpy(np.array(candidates, dtype=np.float32))  # a copy: Ray hands read-only arrays
             per_call = self._per_call[key]
             ctx = context_grouped(model, start, per_call)
             return final_latents(model, ctx, cands, per_call).double().cpu().numpy()

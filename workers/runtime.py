@@ -21,6 +21,7 @@ def init_ray(num_cpus: int | None = None, address: str | None = None, num_gpus: 
     if ray.is_initialized():
         return ray
     if address:
+        check_address(address)
         try:
             ray.init(address=address, include_dashboard=False, log_to_driver=True,
                      logging_level="ERROR")
@@ -34,6 +35,23 @@ def init_ray(num_cpus: int | None = None, address: str | None = None, num_gpus: 
              include_dashboard=False, object_store_memory=OBJECT_STORE_BYTES, logging_level="ERROR",
              log_to_driver=True, configure_logging=True)
     return ray
+
+
+def check_address(address: str, timeout_s: float = 5.0) -> None:
+    """Refuse an address where nothing answers, before Ray's own client retries for minutes."""
+    import socket
+
+    if address == "auto":
+        return
+    target = address.split("://", 1)[-1]
+    host, sep, port = target.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise InputError("--address", address, "expected HOST:PORT (or ray://HOST:PORT, or auto)")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise InputError("--address", address, f"no Ray cluster answers there ({exc.strerror or exc})") from None
 
 
 def _local_gpus() -> int:

@@ -47,7 +47,7 @@ import mujoco
 import numpy as np
 import ogbench  # noqa: F401 - registers the OGBench environments with gymnasium
 
-from dalewm.envs.base import check_action, check_state, check_states
+from dalewm.envs.base import check_action, check_state, check_states, render_by_restoring
 
 _S = mujoco.mjtState
 STATE_SPEC = int(_S.mjSTATE_FULLPHYSICS | _S.mjSTATE_WARMSTART | _S.mjSTATE_CTRL | _S.mjSTATE_MOCAP_POS
@@ -143,13 +143,7 @@ class Cube:
         return self._renderer.render(self._data)
 
     def render_state(self, state: np.ndarray) -> np.ndarray:
-        state = check_state(self.name, state, self.state_dim)
-        saved = self.get_state()
-        try:
-            self.set_state(state)
-            return self.render()
-        finally:
-            self.set_state(saved)
+        return render_by_restoring(self, state)
 
     # --- task --------------------------------------------------------------------------------
     def task_state_batch(self, states: np.ndarray) -> np.ndarray:

@@ -28,7 +28,7 @@ import numpy as np
 from dm_control.suite import reacher as dm_reacher
 from dm_control.suite.utils import randomizers
 
-from dalewm.envs.base import check_action, check_state, check_states, wrap_angle
+from dalewm.envs.base import check_action, check_state, check_states, render_by_restoring, wrap_angle
 
 # Everything that determines the next step and frame; MuJoCo packs it in this fixed order.
 STATE_SPEC = int(
@@ -91,13 +91,7 @@ class Reacher:
         return self._renderer.render(self._data)
 
     def render_state(self, state: np.ndarray) -> np.ndarray:
-        state = check_state(self.name, state, self.state_dim)
-        saved = self.get_state()
-        try:
-            self.set_state(state)
-            return self.render()
-        finally:
-            self.set_state(saved)
+        return render_by_restoring(self, state)
 
     # --- task --------------------------------------------------------------------------------
     def task_state_batch(self, states: np.ndarray) -> np.ndarray:

@@ -41,23 +41,6 @@ def job_table(graph, store_dir: str) -> str:
     return "\n".join(lines)
 
 
-def check_address(address: str, timeout_s: float = 5.0) -> None:
-    """Refuse an address where nothing answers, before Ray's own client retries for minutes."""
-    import socket
-
-    if address == "auto":
-        return
-    target = address.split("://", 1)[-1]
-    host, sep, port = target.rpartition(":")
-    if not sep or not host or not port.isdigit():
-        raise InputError("--address", address, "expected HOST:PORT (or ray://HOST:PORT, or auto)")
-    try:
-        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
-            pass
-    except OSError as exc:
-        raise InputError("--address", address, f"no Ray cluster answers there ({exc.strerror or exc})") from None
-
-
 def execute(graph, store, ray, definition: dict, source: str, stream=None):
     """Run ``graph`` on the initialised ``ray`` into ``store``; returns the scheduler's RunSummary."""
     from orchestrator.jobs import Resources, reusable, runners
@@ -97,9 +80,6 @@ def run(args) -> int:
         print(job_table(graph, args.store))
         return 0
     store = ResultStore(args.store, writable=True)  # refuses a foreign / incompatible / unwritable store
-    if args.address:
-        check_address(args.address)
-
     from workers.runtime import init_ray
 
     ray = init_ray(num_cpus=args.num_cpus, address=args.address)  # an unreachable --address: exit 2, nothing written

@@ -13,12 +13,6 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-
-
-def _timing(name: str) -> bool:
-    """Throughput and time measurements (clips_per_second, cpu_seconds, ...): not results."""
-    return name.endswith(("per_second", "seconds", "_s"))
-
 REPO = Path(__file__).resolve().parents[2]
 
 SWEEP = {
@@ -76,8 +70,8 @@ def _numbers(store: Path) -> dict:
             continue
         for stage in rec["stages"]:
             result = s.stage(job_id, stage)
-            out[(job_id, stage)] = ({k: v.value for k, v in result.metrics.items() if not _timing(k)},
-                                    {k: v for k, (_, v) in result.arrays.items() if not _timing(k)})
+            out[(job_id, stage)] = ({k: v.value for k, v in result.metrics.items()},
+                                    {k: v for k, (_, v) in result.arrays.items()})
     return out
 
 

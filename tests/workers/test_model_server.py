@@ -9,7 +9,6 @@ import torch
 from dalewm.data.dataset import split_episodes
 from dalewm.envs import make
 from dalewm.planning.cem import CEMConfig
-from dalewm.planning.model_cost import goal_cost
 from dalewm.planning.oracle import OracleWorldModel
 from dalewm.planning.planner import plan_requests
 from dalewm.planning.protocol import Observations
@@ -18,18 +17,6 @@ from dalewm.planning.requests import PlanRequest
 CFG = CEMConfig(samples=32, iterations=4, elites=5, horizon=2, receding_horizon=2)
 
 
-def perturbed_tiny_model(seed: int = 0):
-    """The project's tiny LeWM with perturbed weights (untrained AdaLN-zero gates would ignore actions)."""
-    from dalewm.model.config import PRESETS, VARIANTS
-    from dalewm.model.latent_world_model import LatentWorldModel
-    from dalewm.model.world_model import LeWorldModel
-
-    module = LeWorldModel(PRESETS["tiny"], 2, VARIANTS["lewm"], seed=seed)
-    gen = torch.Generator().manual_seed(seed + 100)
-    with torch.no_grad():
-        for p in module.parameters():
-            p.add_(0.3 * torch.randn(p.shape, generator=gen))
-    return LatentWorldModel(module)
 
 
 def dataset_requests(ds, n: int, cfg: CEMConfig = CFG, seed0: int = 0, snapshot_iters=()) -> list[PlanRequest]:
@@ -125,7 +112,8 @@ def test_direct_calls_agree_with_the_model(ray_session, tiny_tworoom, oracle_spe
         ray_session.get(server.encode.remote("nope", goal))
 
 
-def test_learned_model_plans_are_batch_invariant_on_the_server(ray_session, tiny_tworoom, server_factory):
+def test_learned_model_plans_are_batch_invariant_on_the_server(ray_session, tiny_tworoom, server_factory,
+                                                               perturbed_tiny_model):
     model = perturbed_tiny_model()
     split = split_episodes(tiny_tworoom.num_episodes, seed=0)
     spec = {"kind": "instance", "model": model, "task": "tworoom", "norm": tiny_tworoom.norm_stats(split.train)}
@@ -174,7 +162,8 @@ def test_a_bad_request_fails_alone(ray_session, tiny_tworoom, oracle_spec, serve
     assert len(ray_session.get(ok)) == 2
 
 
-def test_a_checkpoint_plans_like_its_world_model(ray_session, tiny_tworoom, server_factory, tmp_path):
+def test_a_checkpoint_plans_like_its_world_model(ray_session, tiny_tworoom, server_factory, tmp_path,
+                                                 perturbed_tiny_model):
     from dalewm.model.checkpoint import load_checkpoint, save_checkpoint
     from dalewm.model.config import PRESETS, VARIANTS
     from dalewm.model.world_model import LeWorldModel

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from dalewm.planning.cem import CEMConfig
 from dalewm.planning.planner import LocalPlanner, plan_mixed, plan_requests
@@ -14,18 +13,6 @@ from dalewm.planning.requests import PlanRequest
 CFG = CEMConfig(samples=24, iterations=4, elites=4, horizon=3, receding_horizon=2)
 
 
-def perturbed_tiny_model(seed: int = 0):
-    """The project's tiny LeWM with its weights perturbed (an untrained AdaLN-zero predictor ignores actions)."""
-    from dalewm.model.config import PRESETS, VARIANTS
-    from dalewm.model.latent_world_model import LatentWorldModel
-    from dalewm.model.world_model import LeWorldModel
-
-    module = LeWorldModel(PRESETS["tiny"], 2, VARIANTS["lewm"], seed=seed)
-    gen = torch.Generator().manual_seed(seed + 100)
-    with torch.no_grad():
-        for p in module.parameters():
-            p.add_(0.3 * torch.randn(p.shape, generator=gen))
-    return LatentWorldModel(module)
 
 
 def random_obs(rng: np.random.Generator, n: int, res: int = 32) -> Observations:
@@ -40,7 +27,7 @@ def requests(n: int, cfg: CEMConfig = CFG, snapshot_iters=(), seed0: int = 10) -
 
 
 @pytest.fixture(scope="module")
-def model():
+def model(perturbed_tiny_model):
     return perturbed_tiny_model()
 
 

@@ -1,0 +1,39 @@
+# A CPU-scale experiment that means something on 2 cores (about 1.5 hours): LeWM vs DA-LeWM on
+# TwoRoom with the `small` preset, 3000 training steps each (checkpoints after 1000, 2000, 3000),
+# every checkpoint evaluated online with the paper's full CEM (300 x 30) and measured by Plan-Real
+# and CEM-stage Spearman on the paper's pair counts.
+#   orchestrator sweep sweeps/tworoom_cpu.yaml --store runs/tworoom_cpu
+name: tworoom_cpu
+description: TwoRoom, small preset, LeWM vs DA-LeWM over 3000 CPU training steps
+task: tworoom
+preset: small
+dataset:
+  episodes: 300
+  seed: 0
+variants:
+  lewm: {}
+  dalewm: {}
+baseline: lewm
+train:
+  seeds: [0]
+  epochs: 3
+  checkpoints: all
+  max_steps_per_epoch: 1000
+  max_val_steps: 20
+evaluate:
+  episodes: 20
+  seeds: [0, 1, 2]
+  budget: 50
+  cem: {samples: 300, iterations: 30, elites: 30, horizon: 5, receding_horizon: 5, var_scale: 1.0}
+diagnostics:
+  run: [plan_real, cem_stage, cost_range_ratio, disp_action_spearman, probes, margin, elite_geometry]
+  seed: 0
+  plan_real_pairs: 30
+  candidates: 64
+  cem_pairs: 15
+  stage_candidates: 64
+resources:
+  sim_workers: 1
+  train_cpus: 1
+  gpus_per_train: 0
+  model_server_gpus: 0
