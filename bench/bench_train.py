@@ -51,11 +51,12 @@ def collect(task: str, resolution: int, episodes: int, root: Path) -> Path:
 def lightning_rates(dataset: Path, preset: str, variant: str, steps: int, out: Path) -> tuple[float, float]:
     """(clips per wall second, clips per CPU second) of fit's second epoch."""
     cfg = TrainConfig(dataset=str(dataset), out=str(out), preset=preset, variant=variant, epochs=2,
-                      max_steps_per_epoch=steps, max_val_steps=0, device="cpu", overwrite=True)
+                      max_steps_per_epoch=steps, max_val_steps=0, device="cpu", overwrite=True,
+                      bn_recalibration_batches=0)
     result = fit(cfg)
-    arrays = result.stage.arrays
+    attrs = result.stage.attrs
     clips = steps * result.resolved["model"]["batch_size"]
-    return float(arrays["clips_per_second"][1][-1]), clips / float(arrays["cpu_seconds"][1][-1])
+    return float(attrs["epoch_clips_per_second"][-1]), clips / float(attrs["epoch_cpu_seconds"][-1])
 
 
 def plain_rates(dataset: Path, preset: str, variant: str, steps: int) -> tuple[float, float]:

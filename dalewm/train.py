@@ -36,6 +36,7 @@ from dalewm.results import StageResult
 from dalewm.training.config import TrainConfig
 from dalewm.training.data import train_loader, val_loader
 from dalewm.training.module import NonFiniteLossError, WorldModelModule
+from dalewm.training.batchnorm import BatchNormRecalibration
 from dalewm.training.progress import ProgressFile, StderrProgressBar
 from dalewm.training.recorder import CSV_NAME, EpochRecorder
 from dalewm.version import code_version
@@ -226,6 +227,8 @@ def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, on_epoch: Callable[[dic
 
     columns = list(module.terms) + (["val_loss_pred", "val_clips"] if val_clips is not None else [])
     recorder = EpochRecorder(out, columns, save, on_epoch)
+    recalibration = [BatchNormRecalibration(loader.dataset, mcfg.batch_size, cfg.bn_recalibration_batches,
+                                            stream_seed(cfg.seed, "data"))] if cfg.bn_recalibration_batches else []
     torch.manual_seed(stream_seed(cfg.seed, "dropout"))  # the only draws from the global stream: dropout masks
     t0 = time.perf_counter()
     with warnings.catch_warnings(), _quiet_lightning():
@@ -238,7 +241,8 @@ def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, on_epoch: Callable[[dic
             gradient_clip_val=mcfg.grad_clip, gradient_clip_algorithm="norm", logger=False,
             enable_checkpointing=False, enable_model_summary=False, enable_progress_bar=cfg.progress,
             use_distributed_sampler=False,
-            callbacks=([StderrProgressBar()] if cfg.progress else []) + [recorder, ProgressFile(out / PROGRESS_NAME)],
+            callbacks=([StderrProgressBar()] if cfg.progress else []) + recalibration
+            + [recorder, ProgressFile(out / PROGRESS_NAME)],
         )
         trainer.fit(module, loader, val_loader(val_clips, mcfg.batch_size, cfg.num_workers) if val_clips else None)
     if trainer.interrupted or len(recorder.rows) != cfg.epochs:

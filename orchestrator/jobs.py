@@ -94,7 +94,7 @@ def train_config(job: Job, dataset: str, out: Path) -> dict:
             "lambda_sig": c["lambda_sig"], "preset": c["preset"], "epochs": c["epochs"], "seed": c["seed"],
             "lr": c["lr"], "batch_size": c["batch_size"], "max_steps_per_epoch": c["max_steps_per_epoch"],
             "max_val_steps": c["max_val_steps"], "schedule_epochs": c["schedule_epochs"],
-            "split_seed": c["split_seed"]}
+            "bn_recalibration_batches": c["bn_recalibration_batches"], "split_seed": c["split_seed"]}
 
 
 def _epochs_done(out: Path) -> int:

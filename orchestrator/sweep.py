@@ -88,6 +88,8 @@ class TrainSpec:
     max_val_steps: Union[int, None] = doc("cap on validation batches per epoch; default: the whole split", None)
     schedule_epochs: Union[int, None] = doc("length of the warm-up + cosine schedule in epochs (e.g. 100 while "
                                             "training 10, as the paper's learning curves); default: epochs", None)
+    bn_recalibration_batches: int = doc("training batches over which BatchNorm statistics are recomputed before "
+                                        "each checkpoint (0: keep training's running averages)", 32)
 
 
 @dataclass(frozen=True)
@@ -601,6 +603,7 @@ def expand(sweep: Sweep) -> JobGraph:
                         "preset": sweep.preset, "epochs": t.epochs, "seed": seed, "lr": t.lr,
                         "batch_size": t.batch_size, "max_steps_per_epoch": t.max_steps_per_epoch,
                         "max_val_steps": t.max_val_steps, "schedule_epochs": t.schedule_epochs,
+                        "bn_recalibration_batches": t.bn_recalibration_batches,
                         "split_seed": d.split_seed,
                     }, (collect.id,), f"{task} {arm_label(variant, weights)} s{seed}")
                     jobs.append(train)

@@ -1,14 +1,14 @@
 # A CPU-scale experiment that means something on 2 cores (about 1.5 hours): LeWM vs DA-LeWM on
-# TwoRoom with the `small` preset, 3000 training steps each (checkpoints after 1000, 2000, 3000),
-# every checkpoint evaluated online with the paper's full CEM (300 x 30) and measured by Plan-Real
-# and CEM-stage Spearman on the paper's pair counts.
+# TwoRoom with the `small` preset, 4 epochs of 600 expert episodes (about 2900 steps of batch 64),
+# the checkpoints after epochs 2 and 4 evaluated online with the paper's full CEM (300 x 30) and
+# measured by every diagnostic on the paper's pair counts.
 #   orchestrator sweep sweeps/tworoom_cpu.yaml --store runs/tworoom_cpu
 name: tworoom_cpu
 description: TwoRoom, small preset, LeWM vs DA-LeWM over 3000 CPU training steps
 task: tworoom
 preset: small
 dataset:
-  episodes: 300
+  episodes: 600
   seed: 0
 variants:
   lewm: {}
@@ -16,9 +16,8 @@ variants:
 baseline: lewm
 train:
   seeds: [0]
-  epochs: 3
-  checkpoints: all
-  max_steps_per_epoch: 1000
+  epochs: 4
+  checkpoints: [2, 4]
   max_val_steps: 20
 evaluate:
   episodes: 20

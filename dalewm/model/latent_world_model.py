@@ -31,7 +31,8 @@ class LatentWorldModel:
         pixels = obs.pixels if isinstance(obs, Observations) else np.asarray(obs)
         if pixels.shape[1:3] != (self.resolution, self.resolution):
             raise ValueError(f"this model encodes {self.resolution}x{self.resolution} frames, got {pixels.shape[1:3]}")
-        parts = [self.model.encode_pixels(torch.from_numpy(np.ascontiguousarray(pixels[i:i + self.encode_batch])))
+        # np.array copies: frames arriving through Ray are read-only, which torch.from_numpy warns about
+        parts = [self.model.encode_pixels(torch.from_numpy(np.array(pixels[i:i + self.encode_batch])))
                  for i in range(0, len(pixels), self.encode_batch)]
         return torch.cat(parts) if parts else torch.zeros(0, self.latent_dim, device=self.device)
 

@@ -43,6 +43,9 @@ class TrainConfig:
     """cap on validation batches per epoch; None: the whole held-out split; 0: no validation"""
     schedule_epochs: int | None = None
     """length of the warm-up + cosine schedule in epochs (e.g. 100 while training only 10); None: epochs"""
+    bn_recalibration_batches: int = 32
+    """training batches over which BatchNorm statistics are recomputed before each validation and
+    checkpoint (dalewm.training.batchnorm); 0: keep the running averages of training"""
     split_seed: int = 0
     """seed of the trajectory-level train/val split (the same split the evaluation uses)"""
     val_fraction: float = 0.1
@@ -89,6 +92,8 @@ class TrainConfig:
             raise InputError(where, "device", f"must be one of {', '.join(DEVICES)}, got {self.device!r}")
         if self.precision not in PRECISIONS:
             raise InputError(where, "precision", f"must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
+        if self.bn_recalibration_batches < 0:
+            raise InputError(where, "bn_recalibration_batches", f"must be >= 0, got {self.bn_recalibration_batches}")
         if self.num_workers < 0:
             raise InputError(where, "num_workers", f"must be >= 0, got {self.num_workers}")
         if self.threads is not None and self.threads < 1:
