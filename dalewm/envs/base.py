@@ -49,17 +49,6 @@ class Task(Protocol):
     def close(self) -> None: ...
 
 
-def render_by_restoring(task: Task, state: np.ndarray) -> np.ndarray:
-    """The frame of ``state`` for simulators that can only draw their current state (MuJoCo)."""
-    state = check_state(task.name, state, task.state_dim)
-    saved = task.get_state()
-    try:
-        task.set_state(state)
-        return task.render()
-    finally:
-        task.set_state(saved)
-
-
 def check_state(task_name: str, state, dim: int) -> np.ndarray:
     """The state as a float64 vector, or a ValueError naming the task and what is wrong."""
     arr = np.asarray(state, dtype=np.float64)

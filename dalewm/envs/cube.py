@@ -47,7 +47,8 @@ import mujoco
 import numpy as np
 import ogbench  # noqa: F401 - registers the OGBench environments with gymnasium
 
-from dalewm.envs.base import check_action, check_state, check_states, render_by_restoring
+from dalewm.envs.base import check_action, check_state, check_states
+from dalewm.envs.mujoco_task import MujocoTask
 
 _S = mujoco.mjtState
 STATE_SPEC = int(_S.mjSTATE_FULLPHYSICS | _S.mjSTATE_WARMSTART | _S.mjSTATE_CTRL | _S.mjSTATE_MOCAP_POS
@@ -79,7 +80,7 @@ def _check_layout(model: mujoco.MjModel) -> None:
         raise RuntimeError(f"cube-single state layout changed: found {found}, expected {expected}")
 
 
-class Cube:
+class Cube(MujocoTask):
     """One OGBench cube-single simulator with the task protocol of ``dalewm.envs.base``."""
 
     name = "cube"
@@ -100,7 +101,7 @@ class Cube:
         env._mjcf_model = env.build_mjcf_model()
         env._ob_type = "states"
         env.reset(seed=0)
-        self._model, self._data = env.model, env.data
+        self._model, self._data, self._state_spec = env.model, env.data, STATE_SPEC
         _check_layout(self._model)
         self.state_dim = STATE_DIM
         self._renderer = mujoco_gl.FrameRenderer(self._model, self.resolution, CAMERA, fast=fast_render)
@@ -122,28 +123,11 @@ class Cube:
         self._sync()
         return self.get_state()
 
-    def get_state(self) -> np.ndarray:
-        state = np.empty(self.state_dim, dtype=np.float64)
-        mujoco.mj_getState(self._model, self._data, state, STATE_SPEC)
-        return state
-
-    def set_state(self, state: np.ndarray) -> None:
-        state = check_state(self.name, state, self.state_dim)
-        mujoco.mj_setState(self._model, self._data, state, STATE_SPEC)
-        self._sync()
-
     def step(self, raw_action: np.ndarray) -> np.ndarray:
         action = check_action(self.name, raw_action, self.action_low, self.action_high)
         self._env.step(action)
         self._sync()
         return self.get_state()
-
-    # --- frames ------------------------------------------------------------------------------
-    def render(self) -> np.ndarray:
-        return self._renderer.render(self._data)
-
-    def render_state(self, state: np.ndarray) -> np.ndarray:
-        return render_by_restoring(self, state)
 
     # --- task --------------------------------------------------------------------------------
     def task_state_batch(self, states: np.ndarray) -> np.ndarray:
@@ -201,10 +185,5 @@ class Cube:
         return self._env
 
     def close(self) -> None:
-        self._renderer.close()
+        super().close()
         self._gym_env.close()
-
-    def __del__(self):
-        renderer = getattr(self, "_renderer", None)
-        if renderer is not None:
-            renderer.close()

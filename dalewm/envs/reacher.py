@@ -28,7 +28,8 @@ import numpy as np
 from dm_control.suite import reacher as dm_reacher
 from dm_control.suite.utils import randomizers
 
-from dalewm.envs.base import check_action, check_state, check_states, render_by_restoring, wrap_angle
+from dalewm.envs.base import check_action, check_state, check_states, wrap_angle
+from dalewm.envs.mujoco_task import MujocoTask
 
 # Everything that determines the next step and frame; MuJoCo packs it in this fixed order.
 STATE_SPEC = int(
@@ -41,7 +42,7 @@ CAMERA = "fixed"
 _HIDDEN_GROUP = 3  # a geom group that mujoco.MjvOption does not draw by default
 
 
-class Reacher:
+class Reacher(MujocoTask):
     """One dm-control reacher simulator with the task protocol of ``dalewm.envs.base``."""
 
     name = "reacher"
@@ -55,6 +56,7 @@ class Reacher:
         self._physics = dm_reacher.Physics.from_xml_string(*dm_reacher.get_model_and_assets())
         self._model = self._physics.model.ptr
         self._data = self._physics.data.ptr
+        self._state_spec = STATE_SPEC
         self._model.geom_group[self._model.geom("target").id] = _HIDDEN_GROUP
         self.state_dim = int(mujoco.mj_stateSize(self._model, STATE_SPEC))
         self._renderer = mujoco_gl.FrameRenderer(self._model, self.resolution, CAMERA, fast=fast_render)
@@ -68,14 +70,7 @@ class Reacher:
         self._physics.forward()
         return self.get_state()
 
-    def get_state(self) -> np.ndarray:
-        state = np.empty(self.state_dim, dtype=np.float64)
-        mujoco.mj_getState(self._model, self._data, state, STATE_SPEC)
-        return state
-
-    def set_state(self, state: np.ndarray) -> None:
-        state = check_state(self.name, state, self.state_dim)
-        mujoco.mj_setState(self._model, self._data, state, STATE_SPEC)
+    def _sync(self) -> None:
         # Derived quantities (body poses for the frame, the fields mj_step2 reads) as after a step.
         self._physics.forward()
 
@@ -85,13 +80,6 @@ class Reacher:
         # dm-control's step keeps positions and velocities in sync with qpos/qvel afterwards.
         self._physics.step(ACTION_REPEAT)
         return self.get_state()
-
-    # --- frames ------------------------------------------------------------------------------
-    def render(self) -> np.ndarray:
-        return self._renderer.render(self._data)
-
-    def render_state(self, state: np.ndarray) -> np.ndarray:
-        return render_by_restoring(self, state)
 
     # --- task --------------------------------------------------------------------------------
     def task_state_batch(self, states: np.ndarray) -> np.ndarray:
@@ -120,11 +108,3 @@ class Reacher:
         out = check_state(self.name, state, self.state_dim).copy()
         out[JOINT_ANGLES] = np.asarray(angles, dtype=np.float64)
         return check_state(self.name, out, self.state_dim)
-
-    def close(self) -> None:
-        self._renderer.close()
-
-    def __del__(self):
-        renderer = getattr(self, "_renderer", None)
-        if renderer is not None:
-            renderer.close()
