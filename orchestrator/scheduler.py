@@ -92,6 +92,15 @@ class RunSummary:
         return 1 if any(s in (FAILED, BLOCKED) for s in self.states.values()) else 0
 
 
+def _headline(exc: BaseException) -> str:
+    """One line for the live view: the original error of a Ray task, not Ray's wrapper banner."""
+    cause = getattr(exc, "cause", None)  # ray.exceptions.RayTaskError keeps the task's own exception
+    if isinstance(cause, BaseException):
+        exc = cause
+    lines = str(exc).strip().splitlines()
+    return f"{exc.__class__.__name__}: {lines[0] if lines else ''}".rstrip(": ")
+
+
 class Scheduler:
     def __init__(self, graph: JobGraph, store: ResultStore, runners: dict[str, Runner],
                  demands: Callable[[Job], Demand], capacity: Demand, *, max_threads: int = 8,
@@ -202,7 +211,7 @@ class Scheduler:
             error = None
         except Exception as exc:  # noqa: BLE001 - any failure of a job is recorded, the sweep goes on
             text = "".join(traceback.format_exception(exc)[-12:])
-            outcome, error = None, f"{exc.__class__.__name__}: {exc}\n{text}"
+            outcome, error = None, f"{_headline(exc)}\n{text}"
         with self.lock:
             self.intervals.append((t, time.monotonic()))
         return outcome, error, started, time.monotonic() - t

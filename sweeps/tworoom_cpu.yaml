@@ -4,7 +4,7 @@
 # measured by every diagnostic on the paper's pair counts.
 #   orchestrator sweep sweeps/tworoom_cpu.yaml --store runs/tworoom_cpu
 name: tworoom_cpu
-description: TwoRoom, small preset, LeWM vs DA-LeWM over 3000 CPU training steps
+description: TwoRoom, small preset, LeWM vs DA-LeWM over 4 epochs (about 2900 CPU training steps)
 task: tworoom
 preset: small
 dataset:

@@ -23,7 +23,7 @@ from dalewm.envs import make
 from dalewm.planning.model_spec import check_spec
 from dalewm.planning.protocol import Observations
 from dalewm.results import StageResult
-from workers.model_server import start_model_server
+from workers.model_server import start_model_server, stop_model_server
 from workers.sim_worker import SimWorker
 
 MODEL_KEY = "model"
@@ -97,14 +97,12 @@ def run_diagnostics(model_spec: dict, dataset: str | Dataset, which: Sequence[st
     spec = check_spec(model_spec)
     if workers < 1 and sim_workers is None:
         raise ValueError(f"workers must be at least 1, got {workers}")
-    owned = []
+    own_server, owned_workers = server is None, []
     try:
-        if server is None:
+        if own_server:
             server = start_model_server({model_key: spec}, **(server_options or {}))
-            owned.append(server)
         if sim_workers is None:
-            sim_workers = start_sim_workers(workers, ds.resolution)
-            owned.extend(sim_workers)
+            sim_workers = owned_workers = start_sim_workers(workers, ds.resolution)
         info = ray.get(server.info.remote(model_key))
         task = make(ds.task, resolution=ds.resolution)
         try:
@@ -114,5 +112,7 @@ def run_diagnostics(model_spec: dict, dataset: str | Dataset, which: Sequence[st
         finally:
             task.close()
     finally:
-        for actor in owned:
+        for actor in owned_workers:
             ray.kill(actor)
+        if own_server and server is not None:
+            stop_model_server(server)

@@ -33,7 +33,7 @@ from dalewm.planning.model_spec import ModelInfo, check_spec, model_info
 from dalewm.planning.mpc import BUDGET, EpisodeResult, EpisodeSpec, evaluation_episodes
 from dalewm.results import StageResult
 from dalewm.version import code_version
-from workers.model_server import start_model_server
+from workers.model_server import start_model_server, stop_model_server
 from workers.sim_worker import SimWorker
 
 PAIR_FIELDS = ("episode", "start", "goal")
@@ -190,7 +190,7 @@ def evaluate(model_spec: dict, dataset_path, eval_seeds: Sequence[int] = (0, 1, 
         report["server"] = ray.get(server.stats.remote())
     finally:
         if own_server:
-            ray.kill(server, no_restart=True)
+            stop_model_server(server)
     report["wall_s"] = time.perf_counter() - t0
     return _stage_result(model_spec, info, ds, split, seeds, episodes, plan, results, cem, budget)
 

@@ -175,6 +175,17 @@ class ModelServer:
             futures.append(fut)
         return list(await asyncio.gather(*futures))
 
+    async def shutdown(self) -> None:
+        """Stop the batcher and the model thread, so that killing the actor afterwards prints nothing."""
+        if self._batcher is not None:
+            self._batcher.cancel()
+            try:
+                await self._batcher
+            except asyncio.CancelledError:
+                pass
+            self._batcher = None
+        self._executor.shutdown(wait=True)
+
     async def _batch_loop(self) -> None:
         loop = asyncio.get_running_loop()
         while True:
@@ -248,6 +259,15 @@ class ModelServer:
             "latency_p95_s": float(np.percentile(lat, 95)), "compute_s": self._compute_s,
             "serving_s": (self._last_result - self._first_request) if self._last_result else 0.0,
         }
+
+
+def stop_model_server(server, timeout_s: float = 10.0) -> None:
+    """Shut ``server`` down cleanly (no asyncio tracebacks from a killed event loop), then kill it."""
+    try:
+        ray.get(server.shutdown.remote(), timeout=timeout_s)
+    except Exception:  # noqa: BLE001 - a dead or stuck server is killed all the same
+        pass
+    ray.kill(server, no_restart=True)
 
 
 def start_model_server(models: dict[str, dict], *, num_gpus: float = 0.0, num_cpus: float = 0.0, max_batch: int = 64,

@@ -18,10 +18,11 @@ def init_ray(num_cpus: int | None = None, address: str | None = None, num_gpus: 
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
     import ray
 
+    if address:
+        check_address(address)
     if ray.is_initialized():
         return ray
     if address:
-        check_address(address)
         try:
             ray.init(address=address, include_dashboard=False, log_to_driver=True,
                      logging_level="ERROR")

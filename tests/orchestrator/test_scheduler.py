@@ -91,3 +91,15 @@ def test_gpu_demands_that_cannot_coexist_run_in_phases(tmp_path):
     rec = Recorder(sleep=0.02)
     summary = _scheduler(graph, store, rec, demand, capacity=Demand(8, 1.0)).run()
     assert summary.exit_code == 0 and rec.peak_gpu <= 1.0
+
+
+def test_a_failed_ray_task_is_reported_by_its_own_error():
+    from ray.exceptions import RayTaskError
+
+    from dalewm.errors import InputError
+    from orchestrator.scheduler import _headline
+
+    cause = InputError("train config", "preset", "dataset is 64 px, preset tiny needs 32")
+    wrapped = RayTaskError("train_job", "Traceback (most recent call last):\n  ...", cause)
+    assert _headline(wrapped) == "InputError: train config: preset: dataset is 64 px, preset tiny needs 32"
+    assert _headline(ValueError("bad\nmore")) == "ValueError: bad"
