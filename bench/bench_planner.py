@@ -5,8 +5,11 @@ batch size R (requests planned together; 1 is the plain one-request-at-a-time lo
 baseline), one batched CEM (``dalewm.planning.planner.plan_requests``, 300 samples per request by
 default) is timed, in both model-call layouts when R > 1: one request per model call (the CPU
 default: bit-identical plans whatever the batch) and all R requests in one call (the accelerator
-default). FLOPs per candidate are counted with ``torch.utils.flop_counter.FlopCounterMode`` on the
-model's own rollout (H = 5 blocks, window re-run included), so "achieved" means executed FLOP/s.
+default). At R = 1 the rollout by its definition (``rollout_reference``: the whole history window
+through the predictor at every step) is timed too, as the baseline of the model's own rollout
+(action modulations computed once, cached keys while the window grows, last token only in the
+last block). FLOPs per candidate are counted with ``torch.utils.flop_counter.FlopCounterMode`` on
+the rollout that runs (H = 5 blocks), so "achieved" means executed FLOP/s.
 
 The reference is a large float32 ``torch.matmul`` measured in the same process right before and
 after each timed run (their mean is that run's reference, so both see the same machine load).
@@ -24,6 +27,7 @@ same on a GPU (the matmul reference is then a CUDA matmul).
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import sys
 import time
@@ -97,6 +101,16 @@ def flops_per_candidate(model, horizon: int, n: int = 16) -> float:
     return counter.get_total_flops() / n
 
 
+def with_reference_rollout(model):
+    """The same model planning with the rollout's whole-window definition."""
+    from dalewm.model.latent_world_model import LatentWorldModel
+
+    ref = LatentWorldModel(model.model, model.device)
+    ref.model = copy.copy(model.model)
+    ref.model.rollout = model.model.rollout_reference
+    return ref
+
+
 def make_requests(n: int, resolution: int, cfg: CEMConfig) -> list[PlanRequest]:
     rng = np.random.default_rng(0)
 
@@ -124,31 +138,42 @@ def main(args) -> int:
           f"horizon {cfg.horizon}; each run is bracketed by a float32 2048^3 matmul reference")
     rows = []
     for preset in args.presets:
-        model = build_model(preset, device)
-        fpc = flops_per_candidate(model, cfg.horizon)
-        print(f"\n{preset}: {fpc / 1e9:.4f} GFLOP per candidate (rollout of {cfg.horizon} blocks, window re-run)")
-        warm_up = make_requests(1, model.resolution, CEMConfig(samples=32, iterations=1, elites=4))
-        plan_requests(model, warm_up)
+        fast = build_model(preset, device)
+        reference = with_reference_rollout(fast)
+        fpc = {"reference": flops_per_candidate(reference, cfg.horizon), "model": flops_per_candidate(fast, cfg.horizon)}
+        print(f"\n{preset}: {fpc['model'] / 1e9:.4f} GFLOP per candidate (rollout of {cfg.horizon} blocks; "
+              f"{fpc['reference'] / 1e9:.4f} with the whole window re-run at every step)")
+        warm_up = make_requests(1, fast.resolution, CEMConfig(samples=32, iterations=1, elites=4))
+        plan_requests(fast, warm_up)
+        plan_requests(reference, warm_up)
         for r in args.requests:
-            reqs = make_requests(r, model.resolution, cfg)
-            for per_call in ([1, None] if r > 1 else [1]):
+            reqs = make_requests(r, fast.resolution, cfg)
+            runs = [("reference", 1), ("model", 1)] if r == 1 else [("model", 1), ("model", None)]
+            for rollout, per_call in runs:
+                model = reference if rollout == "reference" else fast
                 before = matmul_rate(device)
                 wall, cpu = time_plan(model, reqs, per_call)
                 after = matmul_rate(device)
                 ref_wall, ref_cpu = (before[0] + after[0]) / 2, (before[1] + after[1]) / 2
                 cands = r * cfg.samples * cfg.iterations
-                rows.append((preset, r, per_call, cands / wall, cands * fpc / wall / ref_wall,
-                             cands * fpc / cpu / ref_cpu))
-                layout = "1 request/call" if per_call == 1 else f"{r} requests/call"
-                print(f"  R={r:>3} {layout:>17}: {cands / wall:9.1f} candidates/s, {cands * fpc / wall / 1e9:7.1f} "
-                      f"GFLOP/s wall (matmul {ref_wall / 1e9:6.1f}), {cands * fpc / cpu / 1e9:7.1f} GFLOP per "
+                f = fpc[rollout]
+                rows.append((preset, rollout, r, per_call, cands / wall, cands * f / wall / ref_wall,
+                             cands * f / cpu / ref_cpu))
+                layout = ("reference rollout, " if rollout == "reference" else "") + (
+                    "1 request/call" if per_call == 1 else f"{r} requests/call")
+                fpc_run = f
+                print(f"  R={r:>3} {layout:>36}: {cands / wall:9.1f} candidates/s, {cands * fpc_run / wall / 1e9:7.1f} "
+                      f"GFLOP/s wall (matmul {ref_wall / 1e9:6.1f}), {cands * fpc_run / cpu / 1e9:7.1f} GFLOP per "
                       f"CPU-s (matmul {ref_cpu / 1e9:6.1f})", flush=True)
-        del model
-    print(f"\n{'preset':>6} {'R':>4} {'layout':>10} {'cand/s':>9} {'x R=1':>6} {'of matmul (wall)':>17} {'(CPU-s)':>8}")
-    base = {p: c for p, r, pc, c, _, _ in rows if r == 1}
-    for preset, r, per_call, cps, fw, fc in rows:
+        del fast, reference
+    print(f"\n{'preset':>6} {'rollout':>9} {'R':>4} {'layout':>10} {'cand/s':>9} {'x baseline':>10} "
+          f"{'of matmul (wall)':>17} {'(CPU-s)':>8}")
+    base = {p: c for p, ro, r, pc, c, _, _ in rows if r == 1 and ro == "reference"}
+    for preset, rollout, r, per_call, cps, fw, fc in rows:
         layout = "per-req" if per_call == 1 else "one call"
-        print(f"{preset:>6} {r:>4} {layout:>10} {cps:9.1f} {cps / base.get(preset, cps):6.2f} {fw:17.0%} {fc:8.0%}")
+        print(f"{preset:>6} {rollout:>9} {r:>4} {layout:>10} {cps:9.1f} {cps / base.get(preset, cps):10.2f} "
+              f"{fw:17.0%} {fc:8.0%}")
+    print("x baseline: candidates/s over the reference rollout planning one request at a time")
     return 0
 
 

@@ -20,8 +20,26 @@ class SelfAttention(nn.Module):
         self.out_drop = nn.Dropout(dropout)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.attend(x)[0]
+
+    def attend(self, x: torch.Tensor, past: tuple[torch.Tensor, torch.Tensor] | None = None,
+               last_only: bool = False) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        """Attention outputs and this call's keys and values (N, heads, T, head_dim), for decoding.
+
+        ``past`` holds the keys and values of earlier tokens: x is then the newest token(s), which
+        attend to all earlier ones (incremental causal decoding). ``last_only`` returns the output
+        of the last token only, (N, 1, dim), which is all an autoregressive rollout reads.
+        """
         n, t, _ = x.shape
         q, k, v = self.qkv(x).view(n, t, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
+        if past is not None:
+            if t != 1:
+                raise ValueError(f"decoding with cached keys takes one new token, got {t}")
+            k, v = torch.cat([past[0], k], dim=2), torch.cat([past[1], v], dim=2)
+        causal = self.causal and past is None
+        if last_only and t > 1:
+            q, causal = q[:, :, -1:], False      # the last token attends to every token anyway
         y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0,
-                                           is_causal=self.causal)
-        return self.out_drop(self.out(y.transpose(1, 2).reshape(n, t, self.heads * self.head_dim)))
+                                           is_causal=causal)
+        out = self.out_drop(self.out(y.transpose(1, 2).reshape(n, q.shape[2], self.heads * self.head_dim)))
+        return out, (k, v)

@@ -44,9 +44,18 @@ class AdaLNZeroBlock(nn.Module):
         nn.init.zeros_(self.modulation[-1].bias)
 
     def forward(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
-        shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = self.modulation(c).chunk(6, dim=-1)
-        x = x + gate_a * self.attn(_modulate(self.norm1(x), shift_a, scale_a))
-        return x + gate_m * self.mlp(_modulate(self.norm2(x), shift_m, scale_m))
+        return self.decode(x, self.modulation(c))[0]
+
+    def decode(self, x: torch.Tensor, mod: torch.Tensor, past: tuple[torch.Tensor, torch.Tensor] | None = None,
+               last_only: bool = False) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        """The block on tokens x (N, T, dim) given their modulation (N, T, 6 dim), as ``forward``, with
+        the attention's cached keys (``past``) and ``last_only`` of ``SelfAttention.attend``."""
+        shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = mod.chunk(6, dim=-1)
+        y, kv = self.attn.attend(_modulate(self.norm1(x), shift_a, scale_a), past, last_only)
+        if last_only:
+            x, gate_a, shift_m, scale_m, gate_m = (v[:, -1:] for v in (x, gate_a, shift_m, scale_m, gate_m))
+        x = x + gate_a * y
+        return x + gate_m * self.mlp(_modulate(self.norm2(x), shift_m, scale_m)), kv
 
 
 class Predictor(nn.Module):
@@ -69,3 +78,38 @@ class Predictor(nn.Module):
         for block in self.blocks:
             x = block(x, c)
         return self.norm(x)
+
+    def modulations(self, c: torch.Tensor) -> list[torch.Tensor]:
+        """Every block's AdaLN modulation (N, H, 6 dim) of action embeddings c (N, H, dim).
+
+        They depend on the actions only, so a rollout computes them once for all its blocks instead
+        of once per window position per step.
+        """
+        return [block.modulation(c) for block in self.blocks]
+
+    def extend(self, z: torch.Tensor, mods: list[torch.Tensor], cache: list | None) -> tuple[torch.Tensor, list]:
+        """Append one token (latent z (N, dim)) to a window that starts at position 0 and has not slid yet.
+
+        Causal attention leaves the earlier tokens' features unchanged, so only the new token goes
+        through the blocks, reading the earlier tokens' cached keys and values; ``mods`` are the
+        modulations of the window's blocks so far (the new token's is the last). Returns its final
+        features (N, dim), as ``forward(window)[:, -1]``, and the grown cache.
+        """
+        t = 0 if cache is None else cache[0][0].shape[2]
+        if t >= self.history:
+            raise ValueError(f"the window holds at most {self.history} tokens")
+        x = (z + self.pos_embed[0, t])[:, None]
+        grown = []
+        for i, block in enumerate(self.blocks):
+            x, kv = block.decode(x, mods[i][:, t:t + 1], None if cache is None else cache[i])
+            grown.append(kv)
+        return self.norm(x[:, 0]), grown
+
+    def last(self, z: torch.Tensor, mods: list[torch.Tensor]) -> torch.Tensor:
+        """``forward(z, c)[:, -1]`` from the window's modulations (N, T, 6 dim) per block, skipping
+        the work of the last block that only earlier outputs need."""
+        t = z.shape[1]
+        x = z + self.pos_embed[:, :t]
+        for i, block in enumerate(self.blocks):
+            x, _ = block.decode(x, mods[i], last_only=i == len(self.blocks) - 1)
+        return self.norm(x[:, -1])

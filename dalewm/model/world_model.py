@@ -76,11 +76,32 @@ class LeWorldModel(nn.Module):
         """Autoregressive rollout from start latents (N, D) under action blocks (N, H, block_dim) -> (N, H, D).
 
         Step h feeds the predictor the last ``history`` latents (the start and earlier predictions) with
-        their action blocks, at window positions 0..T-1, and keeps the last output.
+        their action blocks, at window positions 0..T-1, and keeps the last output: the same numbers as
+        ``predict(window, blocks)[:, -1]`` per step (``rollout_reference``), computed with less work.
+        The action embeddings and AdaLN modulations depend on the actions only and are computed once;
+        while the window still grows from position 0, the earlier tokens' features are unchanged
+        (causal attention), so only the new token is run, against cached keys and values; once it
+        slides, every position changes and the window is re-run, its last block for the last token
+        only. Outputs agree with the reference to float rounding (tests/dalewm/model).
         """
-        if z0.ndim != 2 or actions.ndim != 3 or actions.shape[0] != z0.shape[0]:
-            raise ValueError(f"rollout takes z0 (N, D) and actions (N, H, A), got {tuple(z0.shape)}, "
-                             f"{tuple(actions.shape)}")
+        self._check_rollout_input(z0, actions)
+        mods = self.predictor.modulations(self.action_encoder(actions))
+        hist = self.cfg.history
+        window, out, cache = [z0], [], None
+        for h in range(actions.shape[1]):
+            if h < hist:
+                feats, cache = self.predictor.extend(window[-1], [m[:, :h + 1] for m in mods], cache)
+            else:
+                lo = h + 1 - hist
+                feats = self.predictor.last(torch.stack(window[lo:], dim=1), [m[:, lo:h + 1] for m in mods])
+            z_next = self.pred_projector(feats)
+            window.append(z_next)
+            out.append(z_next)
+        return torch.stack(out, dim=1)
+
+    def rollout_reference(self, z0: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """``rollout`` by its definition: the whole window through ``predict`` at every step."""
+        self._check_rollout_input(z0, actions)
         window = [z0]
         out = []
         hist = self.cfg.history
@@ -90,6 +111,12 @@ class LeWorldModel(nn.Module):
             window.append(z_next)
             out.append(z_next)
         return torch.stack(out, dim=1)
+
+    @staticmethod
+    def _check_rollout_input(z0: torch.Tensor, actions: torch.Tensor) -> None:
+        if z0.ndim != 2 or actions.ndim != 3 or actions.shape[0] != z0.shape[0]:
+            raise ValueError(f"rollout takes z0 (N, D) and actions (N, H, A), got {tuple(z0.shape)}, "
+                             f"{tuple(actions.shape)}")
 
     # -- training objective -------------------------------------------------------------------------------
     def losses(self, batch: dict[str, torch.Tensor], sigreg: SIGReg | None) -> dict[str, torch.Tensor]:

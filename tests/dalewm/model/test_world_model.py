@@ -193,7 +193,7 @@ def _spy_predict(model):
     return calls
 
 
-def test_rollout_feeds_at_most_the_last_three_latents():
+def test_rollout_reference_feeds_at_most_the_last_three_latents():
     model = LeWorldModel(NO_DROPOUT, 2, resolve_weights("lewm"), seed=0).eval()
     _randomise_modulation(model)
     g = torch.Generator().manual_seed(2)
@@ -201,7 +201,7 @@ def test_rollout_feeds_at_most_the_last_three_latents():
     actions = torch.randn(3, 5, 10, generator=g)
     calls = _spy_predict(model)
     with torch.no_grad():
-        out = model.rollout(z0, actions)
+        out = model.rollout_reference(z0, actions)
     assert out.shape == (3, 5, TINY.latent_dim)
     assert [c[0].shape[1] for c in calls] == [1, 2, 3, 3, 3]
     preds = [c[2][:, -1] for c in calls]
@@ -211,6 +211,27 @@ def test_rollout_feeds_at_most_the_last_three_latents():
         lo = max(0, h - 2)
         torch.testing.assert_close(zin, torch.stack(latents[lo:h + 1], 1))   # real start + predictions
         torch.testing.assert_close(ain, actions[:, lo:h + 1])                # their action blocks
+
+
+@pytest.mark.parametrize("history", [1, 2, 3])
+def test_rollout_equals_its_reference_definition(history):
+    """The cached / last-token rollout computes what the whole-window definition computes."""
+    cfg = dataclasses.replace(NO_DROPOUT, history=history)
+    model = LeWorldModel(cfg, 2, resolve_weights("dalewm"), seed=1).eval()
+    _randomise_modulation(model)
+    g = torch.Generator().manual_seed(4)
+    with torch.no_grad():
+        for blk in model.pred_projector.net:
+            if isinstance(blk, torch.nn.BatchNorm1d):       # non-trivial running statistics
+                blk.running_mean.copy_(torch.randn(blk.running_mean.shape, generator=g))
+                blk.running_var.copy_(torch.rand(blk.running_var.shape, generator=g) + 0.5)
+        z0 = torch.randn(6, TINY.latent_dim, generator=g)
+        for horizon in (1, history, 7):
+            actions = torch.randn(6, horizon, 10, generator=g)
+            fast, ref = model.rollout(z0, actions), model.rollout_reference(z0, actions)
+            assert fast.shape == (6, horizon, TINY.latent_dim)
+            torch.testing.assert_close(fast, ref, rtol=1e-5, atol=1e-5)
+            assert (ref[:, -1] - ref[:, 0]).abs().max() > 1e-2 or horizon == 1   # the test is not vacuous
 
 
 def test_batched_rollout_equals_per_row_rollouts():
