@@ -36,14 +36,16 @@ def refused(data, field_part: str):
     return info.value
 
 
-@pytest.mark.parametrize("name", ["beta", "variants", "cross_env", "learning_curve", "alpha", "smoke"])
+SHIPPED = ["beta", "variants", "cross_env", "learning_curve", "alpha", "smoke", "tworoom_cpu", "pusht_cpu"]
+
+
+def test_the_list_of_shipped_sweep_files_is_complete():
+    assert sorted(p.stem for p in SWEEPS.glob("*.yaml")) == sorted(SHIPPED)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
 def test_every_shipped_sweep_file_expands(name):
-    try:
-        sweep = load_sweep(SWEEPS / f"{name}.yaml")
-    except InputError as exc:
-        if "no implementation" in exc.reason or "unknown policy 'expert' for task 'cube'" in exc.reason:
-            pytest.skip(f"a task of {name}.yaml is not in this checkout: {exc}")
-        raise
+    sweep = load_sweep(SWEEPS / f"{name}.yaml")
     graph = expand(sweep)
     kinds = Counter(j.kind for j in graph.jobs)
     assert kinds["collect"] == len(sweep.task_list) and kinds["aggregate"] == 1
