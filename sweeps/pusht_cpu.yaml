@@ -1,10 +1,10 @@
-# The paper's main comparison at CPU scale (about 1.5 hours on 2 cores): LeWM vs DA-LeWM on PushT
-# with the `small` preset, 10 epochs of 400 scripted-expert episodes (about 2800 steps of batch 64),
+# The paper's main comparison at CPU scale (about 70 minutes on 2 cores): LeWM vs DA-LeWM on PushT
+# with the `small` preset, 10 epochs of 400 scripted-expert episodes (2,570 steps of batch 64),
 # the checkpoints after epochs 5 and 10 evaluated online with the full CEM (300 x 30) and measured by
 # Plan-Real and CEM-stage Spearman on the paper's pair counts.
 #   orchestrator sweep sweeps/pusht_cpu.yaml --store runs/pusht_cpu
 name: pusht_cpu
-description: PushT, small preset, LeWM vs DA-LeWM over 10 epochs (about 2800 CPU training steps)
+description: PushT, small preset, LeWM vs DA-LeWM over 10 epochs (about 2600 CPU training steps)
 task: pusht
 preset: small
 dataset:
