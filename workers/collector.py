@@ -35,11 +35,11 @@ def collect_dataset(cfg: CollectConfig, out: str | os.PathLike, *, workers: int 
     payload = asdict(cfg)
 
     def results():
-        todo = list(chunks)
+        queued = list(chunks)
         in_flight = []
-        while todo or in_flight:
-            while todo and len(in_flight) < workers:
-                in_flight.append(_collect_chunk.remote(payload, todo.pop(0)))
+        while queued or in_flight:
+            while queued and len(in_flight) < workers:
+                in_flight.append(_collect_chunk.remote(payload, queued.pop(0)))
             done, in_flight = ray.wait(in_flight, num_returns=1)
             yield ray.get(done[0])
 

@@ -93,14 +93,14 @@ def run_chunks(chunks: list[list[EpisodeSpec]], task: str, resolution: int, serv
     # Start every worker's first chunk together: requests that arrive together are batched together,
     # and lock-step workers that start in phase tend to stay in phase.
     ray.get([actor.ready.remote() for actor in pool])
-    todo = deque(range(len(chunks)))
+    queued = deque(range(len(chunks)))
     free = deque(range(workers))
     in_flight: dict = {}
     failures = 0
     try:
-        while todo or in_flight:
-            while todo and free:
-                slot, c = free.popleft(), todo.popleft()
+        while queued or in_flight:
+            while queued and free:
+                slot, c = free.popleft(), queued.popleft()
                 ref = pool[slot].run_episodes.remote(task, server, model_key, chunks[c], cem, info.norm, budget)
                 in_flight[ref] = (slot, c)
             (ref,), _ = ray.wait(list(in_flight), num_returns=1)
@@ -112,7 +112,7 @@ def run_chunks(chunks: list[list[EpisodeSpec]], task: str, resolution: int, serv
                     raise
                 failures += 1
                 report["server_failures"] = report.get("server_failures", 0) + 1
-                todo.appendleft(c)
+                queued.appendleft(c)
                 free.append(slot)
                 continue
             except ray.exceptions.RayActorError:  # the worker itself died
@@ -122,7 +122,7 @@ def run_chunks(chunks: list[list[EpisodeSpec]], task: str, resolution: int, serv
                 report["worker_failures"] = report.get("worker_failures", 0) + 1
                 ray.kill(pool[slot], no_restart=True)
                 pool[slot] = spawn(slot)
-                todo.appendleft(c)
+                queued.appendleft(c)
                 free.append(slot)
                 continue
             for key, res in out.items():

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import pickle
 import shutil
@@ -217,8 +216,6 @@ def test_warmup_then_cosine_schedule():
     assert all(a >= b for a, b in zip(values, values[1:]))
 
 
-@pytest.mark.skipif(any(importlib.util.find_spec(m) is None for m in ("dalewm.envs.tworoom", "dalewm.data.experts")),
-                    reason="the TwoRoom task or the expert policies have not landed yet")
 def test_training_on_real_tworoom_data_lowers_the_loss(tiny_tworoom, tmp_path):
     result = fit(TrainConfig(dataset=str(tiny_tworoom.path), out=str(tmp_path / "run"), preset="tiny",
                              variant="dalewm", epochs=3, max_steps_per_epoch=6, max_val_steps=1, threads=1))
