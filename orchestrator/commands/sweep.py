@@ -36,8 +36,8 @@ def job_table(graph, store_dir: str) -> str:
         rec = records.get(job.id)
         state = rec["state"] if rec else "to run"
         lines.append(f"{job.kind:<9}  {job.id:<26}  {state:<7}  {job.label}")
-    todo = sum(1 for j in graph.jobs if (records.get(j.id) or {}).get("state") != "done")
-    lines.append(f"{len(graph.jobs)} jobs, {todo} to run")
+    to_run = sum(1 for j in graph.jobs if (records.get(j.id) or {}).get("state") != "done")
+    lines.append(f"{len(graph.jobs)} jobs, {to_run} to run")
     return "\n".join(lines)
 
 
