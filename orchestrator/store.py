@@ -8,7 +8,7 @@ Layout (see ``LAYOUT`` for the README text)::
                                          attrs.metrics {name: {value, n}}, attrs.result_attrs
     STORE/sweeps/<name>__<sweep id>/     one group per sweep definition: attrs = name, jobs, runs
     STORE/datasets/<collect job id>/     the collected dataset (its own Zarr group)
-    STORE/checkpoints/<train job id>/    the training job's checkpoints (epoch_NNN.ckpt (NNN: the epoch, 001 first))
+    STORE/checkpoints/<train job id>/    the training job's checkpoints (epoch_NNN.ckpt, NNN the epoch from 001)
     STORE/reports/<sweep name>/          the aggregate job's Markdown report and figures
     STORE/status.json                    the running orchestrator's live state (atomically replaced)
 
