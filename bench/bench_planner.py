@@ -102,12 +102,10 @@ def flops_per_candidate(model, horizon: int, n: int = 16) -> float:
 
 
 def with_reference_rollout(model):
-    """The same model planning with the rollout's whole-window definition."""
-    from dalewm.model.latent_world_model import LatentWorldModel
-
-    ref = LatentWorldModel(model.model, model.device)
+    """The same model (shared weights) planning with the rollout's whole-window definition."""
+    ref = copy.copy(model)
     ref.model = copy.copy(model.model)
-    ref.model.rollout = model.model.rollout_reference
+    ref.model.rollout = ref.model.rollout_reference
     return ref
 
 
@@ -161,9 +159,8 @@ def main(args) -> int:
                              cands * f / cpu / ref_cpu))
                 layout = ("reference rollout, " if rollout == "reference" else "") + (
                     "1 request/call" if per_call == 1 else f"{r} requests/call")
-                fpc_run = f
-                print(f"  R={r:>3} {layout:>36}: {cands / wall:9.1f} candidates/s, {cands * fpc_run / wall / 1e9:7.1f} "
-                      f"GFLOP/s wall (matmul {ref_wall / 1e9:6.1f}), {cands * fpc_run / cpu / 1e9:7.1f} GFLOP per "
+                print(f"  R={r:>3} {layout:>36}: {cands / wall:9.1f} candidates/s, {cands * f / wall / 1e9:7.1f} "
+                      f"GFLOP/s wall (matmul {ref_wall / 1e9:6.1f}), {cands * f / cpu / 1e9:7.1f} GFLOP per "
                       f"CPU-s (matmul {ref_cpu / 1e9:6.1f})", flush=True)
         del fast, reference
     print(f"\n{'preset':>6} {'rollout':>9} {'R':>4} {'layout':>10} {'cand/s':>9} {'x baseline':>10} "

@@ -91,9 +91,9 @@ class Predictor(nn.Module):
         """Append one token (latent z (N, dim)) to a window that starts at position 0 and has not slid yet.
 
         Causal attention leaves the earlier tokens' features unchanged, so only the new token goes
-        through the blocks, reading the earlier tokens' cached keys and values; ``mods`` are the
-        modulations of the window's blocks so far (the new token's is the last). Returns its final
-        features (N, dim), as ``forward(window)[:, -1]``, and the grown cache.
+        through the blocks, reading the earlier tokens' cached keys and values; ``mods`` are the new
+        token's modulations (N, 1, 6 dim) per block. Returns its final features (N, dim), as
+        ``forward(window)[:, -1]``, and the grown cache.
         """
         t = 0 if cache is None else cache[0][0].shape[2]
         if t >= self.history:
@@ -101,7 +101,7 @@ class Predictor(nn.Module):
         x = (z + self.pos_embed[0, t])[:, None]
         grown = []
         for i, block in enumerate(self.blocks):
-            x, kv = block.decode(x, mods[i][:, t:t + 1], None if cache is None else cache[i])
+            x, kv = block.decode(x, mods[i], None if cache is None else cache[i])
             grown.append(kv)
         return self.norm(x[:, 0]), grown
 

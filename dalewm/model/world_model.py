@@ -90,7 +90,7 @@ class LeWorldModel(nn.Module):
         window, out, cache = [z0], [], None
         for h in range(actions.shape[1]):
             if h < hist:
-                feats, cache = self.predictor.extend(window[-1], [m[:, :h + 1] for m in mods], cache)
+                feats, cache = self.predictor.extend(window[-1], [m[:, h:h + 1] for m in mods], cache)
             else:
                 lo = h + 1 - hist
                 feats = self.predictor.last(torch.stack(window[lo:], dim=1), [m[:, lo:h + 1] for m in mods])
