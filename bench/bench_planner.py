@@ -61,6 +61,7 @@ import torch  # noqa: E402
 from torch.utils.flop_counter import FlopCounterMode  # noqa: E402
 
 from dalewm.planning.cem import CEMConfig  # noqa: E402
+from dalewm.data.normalization import ActionNormalizer  # noqa: E402
 from dalewm.planning.planner import plan_requests  # noqa: E402
 from dalewm.planning.protocol import Observations  # noqa: E402
 from dalewm.planning.requests import PlanRequest  # noqa: E402
@@ -115,7 +116,9 @@ def make_requests(n: int, resolution: int, cfg: CEMConfig) -> list[PlanRequest]:
     def obs():
         return Observations(rng.integers(0, 256, size=(1, resolution, resolution, 3), dtype=np.uint8), np.zeros((1, 2)))
 
-    return [PlanRequest(obs(), obs(), seed=i, cem=cfg) for i in range(n)]
+    # unit action statistics and the box [-1, 1]^2: the planner projects its candidates as in evaluation
+    normalizer = ActionNormalizer(np.zeros(2), np.ones(2), -np.ones(2), np.ones(2))
+    return [PlanRequest(obs(), obs(), seed=i, cem=cfg, normalizer=normalizer) for i in range(n)]
 
 
 def time_plan(model, requests, per_call) -> tuple[float, float]:

@@ -2,7 +2,8 @@
 
 collect   -> workers.collector.collect_dataset into STORE/datasets/<id> (a complete matching dataset is reused)
 train     -> workers.trainer.train_job (a Ray task sized with the sweep's CPUs / GPUs) into STORE/checkpoints/<id>
-evaluate  -> workers.evaluation.evaluate on the chosen checkpoint (model server + simulation workers)
+evaluate  -> workers.evaluation.evaluate on the chosen checkpoint (model server + simulation workers), or
+             workers.evaluation.evaluate_reference for a reference job (oracle, greedy, random: no checkpoint)
 diagnose  -> workers.diagnostics.run_diagnostics on the chosen checkpoint
 aggregate -> paired statistics of the sweep and its Markdown report in STORE/reports/<sweep name>
 
@@ -20,7 +21,7 @@ import numpy as np
 from dalewm.data.collect import CollectConfig
 from dalewm.results import StageResult
 from orchestrator.scheduler import Demand, JobContext, Outcome
-from orchestrator.sweep import Job, JobGraph
+from orchestrator.sweep import Job, JobGraph, is_reference_job
 
 
 class Resources:
@@ -39,6 +40,8 @@ class Resources:
             return Demand(self.train_cpus, self.train_gpus)
         if job.kind == "collect":
             return Demand(self.sim_workers, 0.0)
+        if job.kind == "evaluate" and is_reference_job(job):
+            return Demand(self.sim_workers, 0.0)  # the oracle runs on the CPU; the controllers need no model
         if job.kind in ("evaluate", "diagnose"):
             return Demand(self.sim_workers, self.server_gpus)
         return Demand(0.0, 0.0)
@@ -154,6 +157,8 @@ def run_evaluate(resources: Resources):
 
         c = job.config
         dataset = ctx.outputs_of(c["dataset"])["dataset"]
+        if is_reference_job(job):
+            return Outcome([run_reference(job, dataset, resources, ctx)])
         result = evaluate(model_spec(job, ctx), dataset, list(c["seeds"]), int(c["episodes"]),
                           workers=resources.sim_workers, cem=CEMConfig(**c["cem"]),
                           progress=lambda done, total: ctx.progress(f"{done}/{total} episodes"),
@@ -161,6 +166,18 @@ def run_evaluate(resources: Resources):
                           server_gpus=resources.server_gpus)
         return Outcome([result])
     return run
+
+
+def run_reference(job: Job, dataset: str, resources: Resources, ctx: JobContext) -> StageResult:
+    """A reference job: the oracle or a model-free controller on the dataset's evaluation episodes."""
+    from dalewm.planning.cem import CEMConfig
+    from workers.evaluation import evaluate_reference
+
+    c = job.config
+    return evaluate_reference(c["reference"], dataset, list(c["seeds"]), int(c["episodes"]),
+                              workers=resources.sim_workers, cem=CEMConfig(**c["cem"]) if "cem" in c else CEMConfig(),
+                              progress=lambda done, total: ctx.progress(f"{done}/{total} episodes"),
+                              split_seed=int(c["split_seed"]), budget=int(c["budget"]))
 
 
 def run_diagnose(resources: Resources):
@@ -173,25 +190,26 @@ def run_diagnose(resources: Resources):
         results = run_diagnostics(model_spec(job, ctx), dataset, list(c["run"]), DiagnosticsConfig(**c["diagnostics"]),
                                   workers=resources.sim_workers, server_options={"num_gpus": resources.server_gpus},
                                   progress=lambda stage, done, total: ctx.progress(f"{stage} {done}/{total}"))
-        return Outcome([results[name] for name in c["run"] if name in results])
+        return Outcome(list(results.values()))  # one stage per diagnostic and real cost (plan_real.pose, ...)
     return run
 
 
 def run_aggregate(job: Job, ctx: JobContext) -> Outcome:
     """The sweep's paired statistics (every arm vs the baseline) and its report with figures."""
-    from orchestrator.query import compare
-    from orchestrator.report import write_report
+    from orchestrator.report import shown_comparisons, write_report
 
     t = time.perf_counter()
     name, baseline = job.config["sweep"], job.config["baseline"]
-    rows = [r for r in compare(ctx.store, baseline) if r.sweep == name and r.comparison is not None]
+    rows = [r for r in shown_comparisons(ctx.store, name, baseline) if r.comparison is not None]
     stage = StageResult("aggregate", attrs={"sweep": name, "baseline": baseline})
     stage.add_array("task", ("comparison",), np.asarray([r.task for r in rows], dtype=str))
     stage.add_array("epoch", ("comparison",), np.asarray([-1 if r.epoch is None else r.epoch for r in rows]))
     stage.add_array("metric", ("comparison",), np.asarray([r.metric for r in rows], dtype=str))
+    stage.add_array("real_cost", ("comparison",), np.asarray([r.real_cost or "" for r in rows], dtype=str))
     stage.add_array("variant", ("comparison",), np.asarray([r.comparison.variant for r in rows], dtype=str))
-    for field in ("n", "excluded", "mean", "baseline_mean", "diff", "ci_low", "ci_high", "p_t", "p_wilcoxon",
-                  "p_t_holm", "p_wilcoxon_holm"):
+    stage.add_array("test", ("comparison",), np.asarray([r.comparison.test for r in rows], dtype=str))
+    for field in ("seeds", "n", "excluded", "mean", "baseline_mean", "diff", "ci_low", "ci_high", "p_t", "p_wilcoxon",
+                  "p_t_holm", "p_wilcoxon_holm", "unit_p_t", "unit_p_t_holm", "family"):
         stage.add_array(field, ("comparison",), np.asarray([getattr(r.comparison, field) for r in rows], dtype=float))
     report = write_report(ctx.store, ctx.store.report_dir(name), sweeps=[name])
     stage.attrs["seconds"] = time.perf_counter() - t

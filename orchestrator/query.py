@@ -2,7 +2,9 @@
 and the per-unit samples that the paired statistics compare.
 
 A row carries the job's configuration (sweep, task, variant, alpha, beta, ..., train_seed, epoch,
-eval_seed) and metric, value, n. Only the newest definition of each sweep name is read, so results of
+eval_seed) and metric, real_cost, value, n. ``real_cost`` names the real cost a diagnostic was measured
+against (``paper``, or ``pose`` on PushT: plan_real, cem_stage and margin; stage ``plan_real.pose``);
+it is None for metrics without one. Only the newest definition of each sweep name is read, so results of
 an older configuration never mix into a sweep's rows.
 """
 
@@ -13,17 +15,20 @@ import io
 import json
 import math
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from dalewm.diagnostics.real_cost import parse_stage
 from dalewm.errors import InputError
-from orchestrator.stats import Comparison, PairingError, compare_table, summarize
+from orchestrator.stats import (ACROSS_SEEDS, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, Comparison,
+                                PairingError, adjust_family, compare_table, seeds_of, split_key, summarize)
 from orchestrator.store import DONE, ResultStore
-from orchestrator.sweep import WEIGHT_NAMES, arm_label
+from orchestrator.sweep import WEIGHT_NAMES, arm_label, is_reference_job
 
 COLUMNS = ("sweep", "task", "variant", "arm", "alpha", "beta", "lambda_sig", "reward_weight", "value_weight",
-           "train_seed", "epoch", "eval_seed", "metric", "value", "n", "undefined", "stage", "preset", "job")
+           "train_seed", "epoch", "eval_seed", "metric", "real_cost", "value", "n", "undefined", "stage", "preset",
+           "job")
 
 # metric -> (per-unit array in its stage, {dimension: label selected along it}, scale). A metric with no
 # entry (disp_action_spearman, the probes) is one number per checkpoint: its unit is the training seed.
@@ -47,14 +52,18 @@ UNIT_DIMS = ("eval_seed", "episode", "pair")
 
 @dataclass
 class Unit:
-    """Where a result came from: its sweep, its training job's configuration and checkpoint epoch."""
+    """Where a result came from: its sweep, its training job's configuration and checkpoint epoch.
+
+    A reference (``oracle``, ``greedy``, ``random``) has its name as variant and arm, and no weights,
+    training seed or epoch: it is evaluated once per dataset, beside every variant.
+    """
 
     sweep: str
     task: str
     variant: str
     arm: str
     weights: dict
-    train_seed: int
+    train_seed: int | None
     preset: str
     epoch: int | None
 
@@ -70,11 +79,17 @@ def _units(store: ResultStore) -> list[tuple[Unit, dict, dict]]:
     out = []
     for sweep in store.sweeps():
         jobs = {j["id"]: j for j in sweep["jobs"]}
+        presets = {j["config"]["task"]: j["config"]["preset"] for j in sweep["jobs"] if j["kind"] == "train"}
         for job in sweep["jobs"]:
             if job["kind"] not in ("train", "evaluate", "diagnose"):
                 continue
             rec = records.get(job["id"])
             if rec is None or rec.get("state") != DONE:
+                continue
+            if is_reference_job(job):
+                name = job["config"]["reference"]
+                out.append((Unit(sweep["name"], job["config"]["task"], name, name, {}, None,
+                                 presets.get(job["config"]["task"]), None), job, rec))
                 continue
             train = job if job["kind"] == "train" else jobs[job["config"]["train"]]
             c = train["config"]
@@ -102,7 +117,7 @@ def _per_epoch_rows(unit: Unit, job: dict, stage) -> list[dict]:
             continue
         for i, v in enumerate(np.asarray(values, dtype=np.float64)):
             e = int(epochs[1][i]) if epochs is not None else i + 1
-            rows.append({**unit.columns(), "epoch": e, "eval_seed": None, "metric": name,
+            rows.append({**unit.columns(), "epoch": e, "eval_seed": None, "metric": name, "real_cost": None,
                          "value": float(v) if np.isfinite(v) else None, "n": 1, "undefined": int(not np.isfinite(v)),
                          "stage": stage.stage, "job": job["id"]})
     return rows
@@ -133,6 +148,7 @@ def load_rows(store: ResultStore) -> list[dict]:
     for unit, job, rec in _units(store):
         for stage_name in rec.get("stages", []):
             metrics = rec["metrics"].get(stage_name, {})
+            rc = parse_stage(stage_name)[1]
             stage = store.stage(job["id"], stage_name) if (job["kind"] == "train" or any(
                 m in UNIT_SOURCES for m in metrics)) else None
             if job["kind"] == "train":
@@ -146,12 +162,13 @@ def load_rows(store: ResultStore) -> list[dict]:
                     seeds = _eval_seeds(job, stage)
                     for i, s in enumerate(seeds):
                         summ = summarize(per[1][i].ravel())
-                        rows.append({**unit.columns(), "eval_seed": s, "metric": metric,
+                        rows.append({**unit.columns(), "eval_seed": s, "metric": metric, "real_cost": rc,
                                      "value": _num(summ.mean), "n": summ.n, "undefined": summ.undefined,
                                      "stage": stage_name, "job": job["id"]})
                     continue
-                rows.append({**unit.columns(), "eval_seed": None, "metric": metric, "value": m["value"],
-                             "n": m["n"], "undefined": None, "stage": stage_name, "job": job["id"]})
+                rows.append({**unit.columns(), "eval_seed": None, "metric": metric, "real_cost": rc,
+                             "value": m["value"], "n": m["n"], "undefined": None, "stage": stage_name,
+                             "job": job["id"]})
     return rows
 
 
@@ -239,7 +256,9 @@ def unit_samples(store: ResultStore, metric: str | None = None) -> dict[tuple, d
     """(sweep, task, epoch, metric) -> arm -> {unit key: value}.
 
     A unit key names what was measured explicitly: (train seed, eval seed, episode) for online success,
-    (train seed, pair) for per-pair diagnostics, (train seed,) for a checkpoint-level scalar.
+    (train seed, pair) for per-pair diagnostics, (train seed,) for a checkpoint-level scalar. The training
+    seed is the level above the units: the same units are measured under every training seed. A key may
+    also carry ``("real_cost", name)``; ``compare`` splits its tables by it.
     """
     out: dict[tuple, dict[str, dict]] = defaultdict(lambda: defaultdict(dict))
     for unit, job, rec in _units(store):
@@ -251,12 +270,14 @@ def unit_samples(store: ResultStore, metric: str | None = None) -> dict[tuple, d
             if not wanted:
                 continue
             stage = store.stage(job["id"], stage_name)
+            rc = parse_stage(stage_name)[1]
+            cost_key = [(REAL_COST_KEY, rc)] if rc is not None else []  # paper and pose never pair
             for m in wanted:
                 group = out[(unit.sweep, unit.task, unit.epoch, m)][unit.arm]
                 per = unit_array(stage, m)
                 if per is None:
                     value = metrics[m]["value"]
-                    group[(("train_seed", unit.train_seed),)] = math.nan if value is None else float(value)
+                    group[(("train_seed", unit.train_seed), *cost_key)] = math.nan if value is None else float(value)
                     continue
                 dims, values = per
                 seeds = _eval_seeds(job, stage) if "eval_seed" in dims else None
@@ -271,7 +292,7 @@ def unit_samples(store: ResultStore, metric: str | None = None) -> dict[tuple, d
                     if start_goal is not None:  # units named by what they are: (episode, start, goal)
                         key.append(("start_goal", tuple(int(v) for v in start_goal[idx])))
                         key.append(("index", tuple(int(i) for d, i in zip(dims, idx) if d != "eval_seed")))
-                    group[tuple(key)] = float(values[idx])
+                    group[tuple(key + cost_key)] = float(values[idx])
     return out
 
 
@@ -285,6 +306,41 @@ def _start_goal(stage, dims: tuple[str, ...]):
     return np.asarray(values)
 
 
+REAL_COST_KEY = "real_cost"
+
+
+def unit_noun(key) -> str:
+    """What one unit of a key is, for saying what a std is over: episodes, pairs or training seeds."""
+    _, rest = split_key(key)
+    names = set()
+    if isinstance(rest, tuple):
+        names = {k[0] for k in rest if isinstance(k, tuple) and k} - {REAL_COST_KEY}
+    if "eval_seed" in names or "episode" in names:
+        return "episodes"
+    return "pairs" if names else "training seeds"
+
+
+def by_real_cost(arms: dict[str, dict]) -> dict[str | None, dict[str, dict]]:
+    """real cost -> arm -> units, the ``real_cost`` item taken out of the keys (None: keys without one).
+
+    Paper and pose real costs are separate tests: their units are never paired with each other.
+    """
+    out: dict[str | None, dict[str, dict]] = defaultdict(lambda: defaultdict(dict))
+    for arm, units in arms.items():
+        for key, value in units.items():
+            pairs = isinstance(key, tuple) and all(isinstance(k, tuple) and len(k) == 2 for k in key)
+            named = dict(key) if pairs else {}
+            rc = named.get(REAL_COST_KEY)
+            rest = tuple(k for k in key if k[0] != REAL_COST_KEY) if REAL_COST_KEY in named else key
+            out[rc][arm][rest] = value
+    return {rc: dict(arms_) for rc, arms_ in out.items()}
+
+
+def has_training_seed(units: dict) -> bool:
+    """False for arms measured without a training seed (the model-free references): no paired arm."""
+    return any(s is not None for s in seeds_of(units))
+
+
 @dataclass
 class CompareRow:
     sweep: str
@@ -293,37 +349,106 @@ class CompareRow:
     metric: str
     comparison: Comparison | None
     error: str | None = None
+    real_cost: str | None = None
 
     def to_dict(self) -> dict:
-        base = {"sweep": self.sweep, "task": self.task, "epoch": self.epoch, "metric": self.metric}
+        base = {"sweep": self.sweep, "task": self.task, "epoch": self.epoch, "metric": self.metric,
+                "real_cost": self.real_cost}
         if self.comparison is None:
             return {**base, "variant": None, "error": self.error}
         return {**base, **self.comparison.to_dict(), "error": None}
 
 
-def compare(store: ResultStore, baseline: str, metric: str | None = None) -> list[CompareRow]:
-    """Every arm against the ``baseline`` variant, per (sweep, task, epoch, metric) table."""
+def compare(store: ResultStore, baseline: str, metric: str | None = None,
+            family: tuple[str, ...] = ()) -> list[CompareRow]:
+    """Every arm against the ``baseline`` variant, per (sweep, task, epoch, metric, real cost) table.
+
+    Arms without a training seed (the references) are left out. Holm's correction runs across one family:
+    every row returned (``family=()``), or each group of rows sharing the ``family`` columns (the report
+    uses ``("sweep", "task")``).
+    """
     rows = []
-    for (sweep, task, epoch, m), arms in sorted(unit_samples(store, metric).items(), key=lambda kv: repr(kv[0])):
-        base_arms = [a for a in arms if a == baseline or a.startswith(baseline + "(")]
-        if len(base_arms) != 1:
-            why = "no results" if not base_arms else f"several settings ({', '.join(base_arms)})"
-            rows.append(CompareRow(sweep, task, epoch, m, None, f"baseline {baseline!r}: {why}"))
-            continue
-        try:
-            table = compare_table(arms, base_arms[0])
-        except PairingError as exc:
-            rows.append(CompareRow(sweep, task, epoch, m, None, f"refused: {exc}"))
-            continue
-        rows.extend(CompareRow(sweep, task, epoch, m, c) for c in table)
-    return rows
+    for (sweep, task, epoch, m), all_arms in sorted(unit_samples(store, metric).items(), key=lambda kv: repr(kv[0])):
+        for rc, arms in sorted(by_real_cost(all_arms).items(), key=lambda kv: repr(kv[0])):
+            arms = {a: u for a, u in arms.items() if has_training_seed(u)}
+            if not arms:
+                continue  # only references (no training seed, no epoch): nothing to pair
+            base_arms = [a for a in arms if a == baseline or a.startswith(baseline + "(")]
+            if len(base_arms) != 1:
+                why = "no results" if not base_arms else f"several settings ({', '.join(base_arms)})"
+                rows.append(CompareRow(sweep, task, epoch, m, None, f"baseline {baseline!r}: {why}", rc))
+                continue
+            try:
+                table = compare_table(arms, base_arms[0], units=unit_noun(next(iter(arms[base_arms[0]]))))
+            except PairingError as exc:
+                rows.append(CompareRow(sweep, task, epoch, m, None, f"refused: {exc}", rc))
+                continue
+            rows.extend(CompareRow(sweep, task, epoch, m, c, None, rc) for c in table)
+    return holm_families(rows, family)
 
 
-COMPARE_COLUMNS = ("sweep", "task", "epoch", "metric", "variant", "baseline", "n", "excluded", "mean", "std",
-                   "baseline_mean", "diff", "ci_low", "ci_high", "t", "p_t", "p_wilcoxon", "p_t_holm",
-                   "p_wilcoxon_holm", "error")
+def holm_families(rows: list[CompareRow], family: tuple[str, ...] = ()) -> list[CompareRow]:
+    """``rows`` with Holm applied across each family (rows sharing the ``family`` columns)."""
+    groups: dict[tuple, list[int]] = defaultdict(list)
+    for i, r in enumerate(rows):
+        if r.comparison is not None:
+            groups[tuple(getattr(r, f) for f in family)].append(i)
+    out = list(rows)
+    for idx in groups.values():
+        for i, c in zip(idx, adjust_family([rows[i].comparison for i in idx])):
+            out[i] = replace(rows[i], comparison=c)
+    return out
+
+
+def describe_family(rows: list[CompareRow]) -> str:
+    """One sentence naming a Holm family: how many tests, over which metrics, epochs, variants."""
+    done = [r for r in rows if r.comparison is not None and math.isfinite(r.comparison.p_t)]
+    if not done:
+        return "no tests"
+    metrics = sorted({r.metric for r in done})
+    epochs = sorted({r.epoch for r in done}, key=lambda e: (e is None, e))
+    variants = sorted({r.comparison.variant for r in done})
+    costs = sorted({r.real_cost for r in done if r.real_cost is not None})
+    parts = [f"{len(metrics)} metric{'s' * (len(metrics) != 1)} ({', '.join(metrics)})",
+             f"{len(epochs)} epoch{'s' * (len(epochs) != 1)} ({', '.join(map(str, epochs))})",
+             f"{len(variants)} variant{'s' * (len(variants) != 1)} ({', '.join(variants)})"]
+    if costs:
+        parts.append(f"real costs ({', '.join(costs)})")
+    baselines = sorted({r.comparison.baseline for r in done})
+    return f"{len(done)} tests: {' x '.join(parts)} against {', '.join(baselines)}"
+
+
+COMPARE_COLUMNS = ("sweep", "task", "epoch", "metric", "real_cost", "variant", "baseline", "test", "seeds", "n",
+                   "excluded", "mean", "std", "baseline_mean", "baseline_std", "std_over", "diff", "ci_low",
+                   "ci_high", "t", "p_t", "p_wilcoxon", "p_t_holm", "p_wilcoxon_holm", "unit_p_t",
+                   "unit_p_wilcoxon", "unit_ci_low", "unit_ci_high", "unit_p_t_holm", "family", "note", "error")
+
+
+# shown in json / csv only, to keep the table readable
+TABLE_LEAVES_OUT = ("t", "unit_p_wilcoxon", "unit_ci_low", "unit_ci_high", "unit_p_t_holm")
 
 
 def format_compare(rows: list[CompareRow], fmt: str) -> str:
+    """The comparison table; as a table it ends with what the tests, the Holm family and ± are."""
     dicts = [r.to_dict() for r in rows]
-    return format_rows(dicts, fmt, COMPARE_COLUMNS, keep=("metric", "variant", "n", "diff", "p_t", "p_t_holm"))
+    columns = COMPARE_COLUMNS if fmt != "table" else tuple(c for c in COMPARE_COLUMNS if c not in TABLE_LEAVES_OUT)
+    text = format_rows(dicts, fmt, columns,
+                       keep=("metric", "variant", "test", "seeds", "n", "diff", "ci_low", "ci_high", "p_t",
+                             "p_t_holm", "unit_p_t"))
+    if fmt != "table" or not any(r.comparison for r in rows):
+        return text
+    cmps = [r.comparison for r in rows if r.comparison is not None]
+    lines = [text, ""]
+    if any(c.test == ACROSS_SEEDS for c in cmps):
+        lines.append(f"test={ACROSS_SEEDS} (primary): per-seed means of variant and baseline paired by training "
+                     f"seed: p_t paired t (n = seeds), p_wilcoxon signed-rank from {WILCOXON_MIN_SEEDS} seeds; "
+                     "ci_low/ci_high: cluster bootstrap 95% CI over (training seed, trajectory).")
+    if any(c.test == PER_UNIT for c in cmps):
+        lines.append(f"test={PER_UNIT}: {ONE_SEED_NOTE}: paired t, Wilcoxon and paired bootstrap CI over the units.")
+    if any(c.test == ACROSS_SEEDS for c in cmps):
+        lines.append("unit_p_t (secondary): per-unit paired t pooled over training seeds.")
+    lines.append(f"Holm: p_t_holm, p_wilcoxon_holm and unit_p_t_holm across this whole table, "
+                 f"{describe_family(rows)}.")
+    lines.append("mean ± std: over std_over" + (" (training seeds: std of the per-seed means)."
+                                                 if any(c.test == ACROSS_SEEDS for c in cmps) else "."))
+    return "\n".join(lines)

@@ -7,6 +7,12 @@ alpha), probes against online success, and the remaining diagnostics. Cube is le
 tables (random plans rarely touch the cube, so real costs tie): the Spearman support table shows its
 undefined and low-support pair counts instead, while its success and cost-range ratio are reported.
 Tables use each sweep's last evaluated epoch; the learning-curve figure shows every epoch.
+
+Statistics: with two or more training seeds, the p-values and CIs are the across-seed test (per-seed means
+paired by training seed, cluster bootstrap over training seed and trajectory) and ± is the std over
+training seeds; with one seed every table says that its test covers evaluation variation only. Holm's
+correction covers every test of a (sweep, task): every metric x epoch x variant against the baseline,
+stated in the report's "Tests and Holm family" section.
 """
 
 from __future__ import annotations
@@ -17,9 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.query import CompareRow, _units, compare, unit_samples
-from orchestrator.stats import summarize
+from orchestrator.query import (CompareRow, _units, by_real_cost, compare, describe_family, holm_families, unit_noun,
+                                unit_samples)
+from dalewm.diagnostics.real_cost import parse_stage
+from orchestrator.stats import ACROSS_SEEDS, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, per_seed_means, summarize
 from orchestrator.store import ResultStore, now
+from dalewm.planning.references import REFERENCES, ROLES
 
 SPEARMAN_EXCLUDED = {"cube": "tie-dominated real costs (random plans rarely touch the cube)"}
 SPEARMAN_METRICS = ("plan_real_spearman", "cem_stage_spearman_random", "cem_stage_spearman_mid",
@@ -29,6 +38,7 @@ PROBE_METRICS = ("probe_r2_state", "probe_r2_inverse_action", "probe_r2_goal_act
 OTHER_METRICS = ("cost_range_ratio", "disp_action_spearman", "elite_rho_mean", "elite_rho_cv", "elite_log_spread",
                  "elite_pearson_log", "margin_p", "margin_kappa", "margin_tau_a")
 VARIANT_ORDER = ("lewm", "no_sigreg", "inverse_only", "all_heads", "dalewm")
+HOLM_NOTE = "Holm: across the task's family (Tests and Holm family)."
 
 
 def _arm_order(arm: str) -> tuple:
@@ -48,6 +58,14 @@ def _p(v) -> str:
     return f"{v:.3f}" if v >= 0.001 else f"{v:.1e}"
 
 
+def shown_comparisons(store: ResultStore, sweep: str, baseline: str) -> list[CompareRow]:
+    """The comparisons the report shows for ``sweep``, Holm-adjusted per task across all of them (every
+    metric x epoch x variant); Cube's Spearman tests are left out of the family like its tables."""
+    shown = [r for r in compare(store, baseline) if r.sweep == sweep
+             and not (r.task in SPEARMAN_EXCLUDED and r.metric in SPEARMAN_METRICS)]
+    return holm_families(shown, ("sweep", "task"))
+
+
 class Tables:
     """Per (sweep, task, epoch, metric, arm) unit samples and the paired comparisons against the baseline."""
 
@@ -55,14 +73,16 @@ class Tables:
         self.samples = {k: v for k, v in unit_samples(store).items() if sweeps is None or k[0] in sweeps}
         self.compare: dict[tuple, CompareRow] = {}
         self.errors: list[CompareRow] = []
+        self.family: dict[tuple, list[CompareRow]] = defaultdict(list)   # (sweep, task) -> its Holm family
+        self._split: dict[tuple, dict] = {}
         for sweep in {k[0] for k in self.samples}:
-            for row in compare(store, baseline_of[sweep]):
-                if row.sweep != sweep:
-                    continue
+            for row in shown_comparisons(store, sweep, baseline_of[sweep]):
                 if row.comparison is None:
                     self.errors.append(row)
                 else:
-                    self.compare[(row.sweep, row.task, row.epoch, row.metric, row.comparison.variant)] = row
+                    self.compare[(row.sweep, row.task, row.epoch, row.metric, row.comparison.variant,
+                                  row.real_cost)] = row
+                    self.family[(row.sweep, row.task)].append(row)
         self.last_epoch: dict[tuple, int | None] = {}
         for sweep, task, epoch, metric in self.samples:
             key = (sweep, task)
@@ -74,35 +94,104 @@ class Tables:
         return sorted({k[1] for k in self.samples if k[0] == sweep})
 
     def arms(self, sweep: str, task: str | None = None) -> list[str]:
-        arms = {a for k, v in self.samples.items() if k[0] == sweep and (task is None or k[1] == task) for a in v}
+        """The trained arms (variants and their settings); references are listed by ``references``."""
+        arms = {a for k, v in self.samples.items() if k[0] == sweep and (task is None or k[1] == task) for a in v
+                if a not in REFERENCES}
         return sorted(arms, key=_arm_order)
 
-    def units(self, sweep: str, task: str, metric: str, epoch="last") -> dict[str, dict]:
-        e = self.last_epoch.get((sweep, task)) if epoch == "last" else epoch
-        return self.samples.get((sweep, task, e, metric), {})
+    def references(self, sweep: str, task: str | None = None) -> list[str]:
+        """The references measured in ``sweep`` (no training seed, no epoch), in ``REFERENCES`` order."""
+        found = {a for k, v in self.samples.items() if k[0] == sweep and (task is None or k[1] == task) for a in v}
+        return [r for r in REFERENCES if r in found]
 
-    def cell(self, sweep: str, task: str, metric: str, arm: str, epoch="last") -> dict | None:
-        """mean, std, n, undefined, positive of an arm's metric (success: std over seed groups)."""
-        units = self.units(sweep, task, metric, epoch).get(arm)
+    def units(self, sweep: str, task: str, metric: str, epoch="last", real_cost: str | None = None) -> dict[str, dict]:
+        """arm -> units of one real cost (default: the paper's where a metric has several)."""
+        e = self.last_epoch.get((sweep, task)) if epoch == "last" else epoch
+        key = (sweep, task, e, metric)
+        if key not in self._split:
+            self._split[key] = by_real_cost(self.samples.get(key, {}))
+        split = self._split[key]
+        if real_cost is None:
+            real_cost = None if None in split or not split else ("paper" if "paper" in split else sorted(split)[0])
+        return split.get(real_cost, {})
+
+    def cell(self, sweep: str, task: str, metric: str, arm: str, epoch="last",
+             real_cost: str | None = None) -> dict | None:
+        """mean, std, n, undefined, positive of an arm's metric, and what the std is over (``over``):
+        training seeds (std of the per-seed means) with two or more, else the evaluation seeds' success
+        rates for online success, else the units (pairs)."""
+        units = self.units(sweep, task, metric, epoch, real_cost).get(arm)
         if not units:
             return None
         values = list(units.values())
         s = summarize(values)
-        out = {"mean": s.mean, "std": s.std, "n": s.n, "undefined": s.undefined,
-               "positive": int(sum(1 for v in values if math.isfinite(v) and v > 0))}
-        if metric == "online_success":
+        out = {"mean": s.mean, "std": s.std, "n": s.n, "undefined": s.undefined, "seeds": 1,
+               "positive": int(sum(1 for v in values if math.isfinite(v) and v > 0)),
+               "over": unit_noun(next(iter(units)))}
+        seeds = per_seed_means(units)
+        if len(seeds) >= 2 and None not in seeds:
+            m = summarize(seeds.values())
+            out.update(mean=m.mean, std=m.std, seeds=len(seeds), over="training seeds")
+        elif metric == "online_success":
             groups = defaultdict(list)
             for key, v in units.items():
-                groups[tuple(k for k in key if k[0] in ("train_seed", "eval_seed"))].append(v)
+                groups[tuple(k for k in key if k[0] == "eval_seed")].append(v)
             rates = [float(np.mean(g)) for g in groups.values()]
-            out["std"] = float(np.std(rates, ddof=1)) if len(rates) > 1 else math.nan
-            out["groups"] = len(rates)
+            out.update(std=float(np.std(rates, ddof=1)) if len(rates) > 1 else math.nan, over="evaluation seeds")
         return out
 
-    def comparison(self, sweep: str, task: str, metric: str, arm: str, epoch="last"):
+    def comparison(self, sweep: str, task: str, metric: str, arm: str, epoch="last", real_cost: str | None = None):
         e = self.last_epoch.get((sweep, task)) if epoch == "last" else epoch
-        row = self.compare.get((sweep, task, e, metric, arm))
-        return row.comparison if row else None
+        costs = [real_cost] if real_cost is not None else [None, "paper"]
+        for rc in costs:
+            row = self.compare.get((sweep, task, e, metric, arm, rc))
+            if row:
+                return row.comparison
+        return None
+
+    def std_note(self, sweep: str, tasks: list[str], metrics) -> str:
+        """What every ± of a table is over, in words."""
+        overs: dict[str, set] = defaultdict(set)
+        arms: dict[str, set] = defaultdict(set)
+        for task in tasks:
+            for m in metrics:
+                for arm in self.arms(sweep, task):
+                    c = self.cell(sweep, task, m, arm)
+                    if c and math.isfinite(c["std"]):
+                        overs[c["over"]].add(m)
+                        arms[c["over"]].add(arm)
+        if not overs:
+            return ""
+        what = {"training seeds": "training seeds (of the per-seed means)"}
+        if len(overs) == 1:
+            return f"± is the std over {what.get(next(iter(overs)), next(iter(overs)))}."
+        # name the metrics each applies to, or the variants where one metric's std differs by variant
+        # (references without a training seed beside trained variants)
+        by = overs if not set.intersection(*overs.values()) else {o: set(a) for o, a in arms.items()}
+        return "± is the std over " + "; over ".join(
+            f"{what.get(o, o)} ({', '.join(sorted(ms, key=_arm_order) if by is not overs else sorted(ms))})"
+            for o, ms in sorted(by.items())) + "."
+
+    def test_note(self, sweep: str, task: str | None = None) -> str:
+        """Which test the table's p-values and CIs are, in words (one seed: evaluation variation only)."""
+        rows = [r for (s, t), rs in self.family.items() if s == sweep and (task is None or t == task) for r in rs]
+        tests = {r.comparison.test for r in rows}
+        parts = []
+        if ACROSS_SEEDS in tests:
+            seeds = sorted({r.comparison.seeds for r in rows if r.comparison.test == ACROSS_SEEDS})
+            parts.append(f"p: paired t across {'/'.join(map(str, seeds))} training seeds on per-seed means "
+                         f"(Wilcoxon from {WILCOXON_MIN_SEEDS} seeds), CI: cluster bootstrap over (training seed, "
+                         "trajectory); 'per unit p' pools the units over seeds (secondary)")
+        if PER_UNIT in tests:
+            parts.append(f"{ONE_SEED_NOTE} (p: paired t over the units, CI: paired bootstrap)")
+        if not parts:
+            return ""
+        return "; ".join(parts) + "."
+
+    def notes(self, sweep: str, tasks: list[str], metrics) -> str:
+        """The ± and test sentences every table with p-values carries."""
+        return " ".join(x for x in (self.std_note(sweep, tasks, metrics), self.test_note(sweep),
+                                    HOLM_NOTE if self.test_note(sweep) else "") if x)
 
 
 def _table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -120,24 +209,57 @@ def _mean_std(c: dict | None, digits: int = 3, signed: bool = False) -> str:
 
 
 def _vs(cmp) -> str:
+    """Difference [95% CI], the primary test with its Holm p, and n; with several training seeds the
+    per-unit test pooled over seeds follows as the secondary one."""
     if cmp is None:
         return "-"
-    return (f"{_f(cmp.diff, 3, True)} [{_f(cmp.ci_low, 3, True)}, {_f(cmp.ci_high, 3, True)}], "
-            f"p={_p(cmp.p_t)} (Holm {_p(cmp.p_t_holm)}), W p={_p(cmp.p_wilcoxon)}, n={cmp.n}"
-            + (f", {cmp.excluded} excl." if cmp.excluded else ""))
+    w = f", W p={_p(cmp.p_wilcoxon)}" if math.isfinite(cmp.p_wilcoxon) else ""
+    head = (f"{_f(cmp.diff, 3, True)} [{_f(cmp.ci_low, 3, True)}, {_f(cmp.ci_high, 3, True)}], "
+            f"p={_p(cmp.p_t)} (Holm {_p(cmp.p_t_holm)}){w}")
+    if cmp.test == ACROSS_SEEDS:
+        tail = f", {cmp.seeds} seeds, n={cmp.n}; per unit p={_p(cmp.unit_p_t)}"
+    else:
+        tail = f", n={cmp.n} ({ONE_SEED_NOTE})"
+    return head + tail + (f", {cmp.excluded} excl." if cmp.excluded else "")
+
+
+def _family_section(t: Tables, sweep: str, baseline: str) -> list[str]:
+    """The Holm family of each task: how many tests and which; what the primary test is."""
+    tasks = sorted({task for s, task in t.family if s == sweep})
+    if not tasks:
+        return []
+    lines = ["### Tests and Holm family", "",
+             f"Every p-value below is paired against {baseline} on the same units (matched by explicit keys). "
+             "Holm's correction runs across every test of one task in this sweep: every metric x epoch x "
+             "variant against the baseline (the tables show the last epoch; the family holds every epoch; "
+             "metrics left out of the Spearman tables are left out of it too):", ""]
+    for task in tasks:
+        lines.append(f"- {task}: {describe_family(t.family[(sweep, task)])}. {t.test_note(sweep, task)}")
+    return lines + [""]
 
 
 # ---------------------------------------------------------------------------------------------------
 # Sections
 # ---------------------------------------------------------------------------------------------------
 
+def _reference_label(name: str) -> str:
+    return f"{name} (reference: {ROLES[name]})"
+
+
+REFERENCE_NOTE = ("Reference rows are measured once per dataset on the same episodes and need no training "
+                  "(ceiling: oracle, the simulator as world model under the same CEM; floors: greedy, one "
+                  "proportional step straight at the goal, and random, uniform actions): ± over evaluation seeds, "
+                  "in no paired test. A variant below a floor shows no evidence of planning.")
+
+
 def _success_section(t: Tables, sweep: str, baseline: str) -> list[str]:
-    tasks = [task for task in t.tasks(sweep) if t.units(sweep, task, "online_success")]
+    tasks = [task for task in t.tasks(sweep) if t.units(sweep, task, "online_success")
+             or t.units(sweep, task, "online_success", epoch=None)]
     if not tasks:
         return []
     lines = ["### Online success (%)", "",
-             "Mean ± std over (training seed, evaluation seed) groups; n = episodes. "
-             f"Paired against {baseline} on the same episodes (t-test, Holm across the table's variants).", ""]
+             f"n = episodes. Paired against {baseline} on the same episodes. "
+             + t.notes(sweep, tasks, ["online_success"]), ""]
     rows = []
     for arm in t.arms(sweep):
         row = [arm]
@@ -145,10 +267,16 @@ def _success_section(t: Tables, sweep: str, baseline: str) -> list[str]:
             c = t.cell(sweep, task, "online_success", arm)
             row.append(f"{_mean_std(c, 1)} (n={c['n']})" if c else "-")
         rows.append(row)
+    references = t.references(sweep)
+    for ref in references:
+        cells = [t.cell(sweep, task, "online_success", ref, epoch=None) for task in tasks]
+        rows.append([_reference_label(ref), *(f"{_mean_std(c, 1)} (n={c['n']})" if c else "-" for c in cells)])
+    if references:
+        lines.insert(3, REFERENCE_NOTE)  # after the table's note, in its paragraph
     lines += _table(["variant", *tasks], rows)
     paired = [[arm, task, _vs(t.comparison(sweep, task, "online_success", arm))]
               for task in tasks for arm in t.arms(sweep, task) if t.comparison(sweep, task, "online_success", arm)]
-    lines += _table(["variant", "task", f"Δ vs {baseline} (pp) [95% CI], paired p"], paired)
+    lines += _table(["variant", "task", f"Δ vs {baseline} (pp) [95% CI], primary p"], paired)
     return lines
 
 
@@ -171,9 +299,29 @@ def _sigreg_section(t: Tables, sweep: str) -> list[str]:
                      p("plan_real_spearman") if task not in SPEARMAN_EXCLUDED else "-",
                      c("cost_range_ratio", "lewm", 3), c("cost_range_ratio", "no_sigreg", 3), p("cost_range_ratio")])
     return ["### SIGReg effect (LeWM vs No-SIGReg)", "",
-            "Removing SIGReg flattens the latent cost surface (cost-range ratio near 1); p: paired t, No-SIGReg vs LeWM.",
+            "Removing SIGReg flattens the latent cost surface (cost-range ratio near 1); p: No-SIGReg vs LeWM. "
+            + t.notes(sweep, t.tasks(sweep), ["online_success", "plan_real_spearman", "cost_range_ratio"]),
             "", *_table(["task", "success LeWM", "success No-SIG", "p", "Plan-Real LeWM", "Plan-Real No-SIG", "p",
                          "cost range LeWM", "cost range No-SIG", "p"], rows)]
+
+
+REAL_COST_NOTE = ("Each value is measured against two real costs, side by side: `paper`, the paper's unweighted "
+                  "L2 of the diagnostic state (on PushT mostly agent velocity and blind to the block's angle), and "
+                  "`pose`, the agent position plus the T's pose in pixels (the oracle's planning cost), because "
+                  "a latent cost can only be judged aligned against a real cost that sees what decides success.")
+
+
+def _real_costs(t: Tables, sweep: str, task: str, metrics) -> list[str | None]:
+    """The real costs the metrics were measured against on ``task`` (last epoch), ``paper`` first."""
+    e = t.last_epoch.get((sweep, task))
+    found = set()
+    for m in metrics:
+        found |= set(by_real_cost(t.samples.get((sweep, task, e, m), {})))
+    return sorted(found, key=lambda rc: (rc != "paper", rc is None, rc or ""))
+
+
+def _with_cost(label: str, rc, costs: list) -> str:
+    return f"{label} ({rc})" if len(costs) > 1 else label
 
 
 def _spearman_section(t: Tables, sweep: str, baseline: str) -> list[str]:
@@ -182,31 +330,42 @@ def _spearman_section(t: Tables, sweep: str, baseline: str) -> list[str]:
         if task in SPEARMAN_EXCLUDED:
             continue
         if t.units(sweep, task, "plan_real_spearman"):
+            costs = _real_costs(t, sweep, task, ["plan_real_spearman"])
             rows = []
             for arm in t.arms(sweep, task):
-                c = t.cell(sweep, task, "plan_real_spearman", arm)
-                if c is None:
-                    continue
-                rows.append([arm, _mean_std(c, 3, True), f"{c['positive']}/{c['n'] + c['undefined']}",
-                             str(c["undefined"]), _vs(t.comparison(sweep, task, "plan_real_spearman", arm))])
+                row = [arm]
+                for rc in costs:
+                    c = t.cell(sweep, task, "plan_real_spearman", arm, real_cost=rc)
+                    row += ([_mean_std(c, 3, True), f"{c['positive']}/{c['n'] + c['undefined']}", str(c["undefined"]),
+                             _vs(t.comparison(sweep, task, "plan_real_spearman", arm, real_cost=rc))]
+                            if c else ["-"] * 4)
+                if any(v != "-" for v in row[1:]):
+                    rows.append(row)
+            header = ["variant"] + [_with_cost(h, rc, costs) for rc in costs for h in
+                                    ("Plan-Real Sp", "positive", "undefined", f"Δ vs {baseline} [95% CI], primary p")]
             lines += [f"### Plan-Real Spearman ({task})", "",
-                      "Mean ± std over pairs (and training seeds); positive pairs out of all; "
-                      "undefined pairs (constant cost vector) are excluded and counted.", "",
-                      *_table(["variant", "Plan-Real Sp", "positive", "undefined", f"Δ vs {baseline}, paired p"], rows)]
+                      "Positive pairs out of all; undefined pairs (constant cost vector) are excluded and "
+                      "counted. " + t.notes(sweep, [task], ["plan_real_spearman"])
+                      + (" " + REAL_COST_NOTE if len(costs) > 1 else ""), "",
+                      *_table(header, rows)]
         stages = [m for m in SPEARMAN_METRICS[1:] if t.units(sweep, task, m)]
         if stages:
+            costs = _real_costs(t, sweep, task, stages)
             rows = []
             for arm in t.arms(sweep, task):
                 row = [arm]
                 for m in stages:
-                    c = t.cell(sweep, task, m, arm)
-                    cmp = t.comparison(sweep, task, m, arm)
-                    extra = f" (p={_p(cmp.p_t)}, Holm {_p(cmp.p_t_holm)})" if cmp else ""
-                    row.append(f"{_f(c['mean'], 3, True)}{extra} n={c['n']}" if c else "-")
+                    for rc in costs:
+                        c = t.cell(sweep, task, m, arm, real_cost=rc)
+                        cmp = t.comparison(sweep, task, m, arm, real_cost=rc)
+                        extra = f" (p={_p(cmp.p_t)}, Holm {_p(cmp.p_t_holm)})" if cmp else ""
+                        row.append(f"{_f(c['mean'], 3, True)}{extra} n={c['n']}" if c else "-")
                 rows.append(row)
             lines += [f"### CEM-stage Spearman ({task})", "",
-                      f"Mean over pairs at iteration 0 (random), mid and the final elites; p paired vs {baseline}.", "",
-                      *_table(["variant", *[m.rsplit("_", 1)[1] for m in stages]], rows)]
+                      f"Mean at iteration 0 (random), mid and the final elites; p paired vs {baseline}. "
+                      + t.notes(sweep, [task], stages) + (" " + REAL_COST_NOTE if len(costs) > 1 else ""), "",
+                      *_table(["variant", *[_with_cost(m.rsplit("_", 1)[1], rc, costs) for m in stages for rc in costs]],
+                              rows)]
     return lines
 
 
@@ -219,8 +378,9 @@ def _support_section(t: Tables, store: ResultStore, sweep: str) -> list[str]:
         if unit.epoch != t.last_epoch.get((sweep, unit.task)):
             continue
         below = int(job["config"]["diagnostics"].get("low_support_below", 3))
-        for stage_name in ("plan_real", "cem_stage"):
-            if stage_name not in rec.get("stages", []):
+        for stage_name in rec.get("stages", []):
+            diagnostic, rc = parse_stage(stage_name)
+            if diagnostic not in ("plan_real", "cem_stage"):
                 continue
             stage = store.stage(job["id"], stage_name)
             rho = np.asarray(stage.arrays["spearman"][1], dtype=np.float64)
@@ -229,7 +389,7 @@ def _support_section(t: Tables, store: ResultStore, sweep: str) -> list[str]:
             rho2 = rho.reshape(rho.shape[0], -1)
             d2 = distinct.reshape(distinct.shape[0], -1)
             for j, label in enumerate(labels):
-                name = stage_name + (f" {label}" if label else "")
+                name = diagnostic + (f" {label}" if label else "") + (f" ({rc})" if rc != "paper" else "")
                 rows.append([unit.task, unit.arm, f"s{unit.train_seed}", name, str(rho2.shape[0]),
                              str(int(np.isnan(rho2[:, j]).sum())), str(int((d2[:, j] < below).sum())),
                              "excluded: " + SPEARMAN_EXCLUDED[unit.task] if unit.task in SPEARMAN_EXCLUDED else ""])
@@ -261,7 +421,10 @@ def _sensitivity_section(t: Tables, sweep: str, weight: str, baseline: str) -> l
                 row.append(f"{_mean_std(c, 1 if m == 'online_success' else 3)} n={c['n']}"
                            + (f" (p={_p(cmp.p_t)}, Holm {_p(cmp.p_t_holm)})" if cmp else "") if c else "-")
             rows.append(row)
-    return [f"### Sensitivity to {weight}", "", f"p: paired against {baseline}.", "",
+    return [f"### Sensitivity to {weight}", "",
+            f"p: paired against {baseline}. "
+            + t.notes(sweep, t.tasks(sweep), ["online_success", "plan_real_spearman", "cem_stage_spearman_random"]),
+            "",
             *_table(["task", "variant", "success (%)", "Plan-Real Sp", "CEM random Sp"], rows)]
 
 
@@ -273,16 +436,22 @@ def _metric_grid(t: Tables, sweep: str, metrics: tuple[str, ...], title: str, no
         if not present:
             continue
         cols = (["online_success"] if with_success and t.units(sweep, task, "online_success") else []) + present
+        # a metric measured against several real costs (margin on PushT) gets one column per real cost
+        cells = [(m, rc, _with_cost(m, rc, costs)) for m in cols
+                 for costs in [_real_costs(t, sweep, task, [m])] for rc in costs]
+        several = any(len(_real_costs(t, sweep, task, [m])) > 1 for m in cols)
         rows = []
         for arm in t.arms(sweep, task):
             row = [arm]
-            for m in cols:
-                c = t.cell(sweep, task, m, arm)
-                cmp = t.comparison(sweep, task, m, arm)
+            for m, rc, _ in cells:
+                c = t.cell(sweep, task, m, arm, real_cost=rc)
+                cmp = t.comparison(sweep, task, m, arm, real_cost=rc)
                 row.append(f"{_mean_std(c, 1 if m == 'online_success' else 3)} n={c['n']}"
                            + (f" (p={_p(cmp.p_t_holm)})" if cmp else "") if c else "-")
             rows.append(row)
-        lines += [f"### {title} ({task})", "", note, "", *_table(["variant", *cols], rows)]
+        lines += [f"### {title} ({task})", "",
+                  f"{note} {t.notes(sweep, [task], cols)}" + (f" {REAL_COST_NOTE}" if several else ""), "",
+                  *_table(["variant", *[label for _, _, label in cells]], rows)]
     return lines
 
 
@@ -296,6 +465,7 @@ def _learning_section(t: Tables, sweep: str) -> list[str]:
         rows = [[arm, *[_mean_std(t.cell(sweep, task, "online_success", arm, e), 1) for e in epochs]]
                 for arm in t.arms(sweep, task)]
         lines += [f"### Online success over epochs ({task}, %)", "",
+                  t.std_note(sweep, [task], ["online_success"]), "",
                   *_table(["variant", *[f"epoch {e}" for e in epochs]], rows)]
     return lines
 
@@ -314,14 +484,22 @@ def _plt():
 
 
 def _learning_figure(t: Tables, sweep: str, out: Path) -> Path | None:
-    tasks = [task for task in t.tasks(sweep)
-             if len({k[2] for k in t.samples if k[:2] == (sweep, task) and k[3] == "online_success"}) > 1]
+    def epochs_of(task):  # the references' results have no epoch
+        return sorted({k[2] for k in t.samples if k[:2] == (sweep, task) and k[3] == "online_success"
+                       and k[2] is not None})
+
+    tasks = [task for task in t.tasks(sweep) if len(epochs_of(task)) > 1]
     if not tasks:
         return None
     plt = _plt()
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
     for ax, task in zip(axes[0], tasks):
-        epochs = sorted({k[2] for k in t.samples if k[:2] == (sweep, task) and k[3] == "online_success"})
+        epochs = epochs_of(task)
+        for ref in t.references(sweep, task):  # floors and ceiling as level lines
+            c = t.cell(sweep, task, "online_success", ref, epoch=None)
+            if c:
+                ax.axhline(c["mean"], linestyle="--", linewidth=1, color="0.4" if ROLES[ref] == "floor" else "0.1",
+                           label=_reference_label(ref))
         for arm in t.arms(sweep, task):
             cells = [t.cell(sweep, task, "online_success", arm, e) for e in epochs]
             xs = [e for e, c in zip(epochs, cells) if c]
@@ -452,15 +630,15 @@ def write_report(store: ResultStore, out: str | Path, sweeps: list[str] | None =
         lines += [f"## Sweep `{name}`", "", d.get("description", "") if isinstance(d, dict) else "", "",
                   f"Jobs: {', '.join(f'{n} {s}' for s, n in sorted(states.items()))}. Baseline: `{baseline}`. "
                   f"Preset: `{d.get('preset', '?') if isinstance(d, dict) else '?'}`.", ""]
-        sections = (_success_section(tables, name, baseline) + _sigreg_section(tables, name)
+        sections = (_family_section(tables, name, baseline) + _success_section(tables, name, baseline) + _sigreg_section(tables, name)
                     + _spearman_section(tables, name, baseline) + _support_section(tables, store, name)
                     + _sensitivity_section(tables, name, "beta", baseline)
                     + _sensitivity_section(tables, name, "alpha", baseline)
                     + _metric_grid(tables, name, PROBE_METRICS, "Probes against online success",
-                                   "Affine ridge probe R² on frozen latents; p: Holm-adjusted paired t.", True)
+                                   "Affine ridge probe R² on frozen latents; p: Holm-adjusted primary test.", True)
                     + _metric_grid(tables, name, OTHER_METRICS, "Other diagnostics",
-                                   "Mean ± std over pairs (cost range, elite geometry, margin) or training seeds "
-                                   "(disp_action_spearman); p: Holm-adjusted paired t.")
+                                   "Cost range, elite geometry and margin are per pair, disp_action_spearman per "
+                                   "training seed; p: Holm-adjusted primary test.")
                     + _learning_section(tables, name))
         lines += sections or ["No evaluated results yet.", ""]
         figures = [f for f in (_learning_figure(tables, name, out), _loss_figure(store, name, out),

@@ -1,18 +1,27 @@
 """Paired statistics of variants against a baseline measured on the same units (SPEC section 9).
 
-Units are paired by explicit keys (pair index, episode, evaluation seed, training seed): inputs are
-``{key: value}`` mappings, and mappings with different key sets are refused, never aligned silently.
-Undefined values (NaN: the Spearman of a pair whose cost vector is constant) are excluded pairwise and
-counted. Per comparison: means, std, n, the mean difference, a paired t-test, a Wilcoxon signed-rank
-test, a paired bootstrap 95% CI of the mean difference (seeded), and Holm-adjusted p-values across the
-comparisons of one table.
+Units are paired by explicit keys: inputs are ``{key: value}`` mappings, and mappings with different key
+sets are refused, never aligned silently. A key may name its training seed (a tuple of ``(name, value)``
+items with ``("train_seed", s)``); the rest of the key names the unit within the seed (an evaluation
+episode or a diagnostic pair, each from its own held-out trajectory). The same units are measured under
+every training seed, so the design is crossed (training seed x trajectory).
+
+Per comparison, with two or more training seeds the primary test is across seeds: the per-seed means of
+variant and baseline, paired by seed (paired t-test, n = seeds; Wilcoxon signed-rank from
+``WILCOXON_MIN_SEEDS`` seeds), with a cluster bootstrap 95% CI that resamples training seeds and units
+independently. With one training seed the primary test is the per-unit one and covers evaluation
+variation only (``ONE_SEED_NOTE``). The per-unit test pooled over seeds (paired t, Wilcoxon, paired
+bootstrap CI) is always kept as the secondary test. Undefined values (NaN: the Spearman of a pair whose
+cost vector is constant) are excluded pairwise and counted. Holm's correction is applied across a family
+of comparisons (``adjust_family``); the caller decides the family and states it.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import asdict, dataclass
+from collections import defaultdict
+from dataclasses import asdict, dataclass, replace
 from typing import Hashable, Mapping
 
 import numpy as np
@@ -20,6 +29,13 @@ from scipy import stats as sst
 
 BOOTSTRAP_RESAMPLES = 9999
 BOOTSTRAP_SEED = 0
+SEED_KEY = "train_seed"
+# the smallest n whose exact two-sided signed-rank p can fall below 0.05 (2 / 2**6): with fewer seeds the
+# across-seed Wilcoxon is not computed (NaN) rather than shown as a p that can never be small
+WILCOXON_MIN_SEEDS = 6
+ONE_SEED_NOTE = "1 training seed: evaluation variation only"
+ACROSS_SEEDS = "across seeds"
+PER_UNIT = "per unit"
 
 
 class PairingError(ValueError):
@@ -42,26 +58,53 @@ def summarize(values) -> Summary:
     return Summary(mean, std, int(ok.size), int(v.size - ok.size))
 
 
+def split_key(key) -> tuple[Hashable | None, Hashable]:
+    """(training seed, the unit within it) of a unit key; a key that names no training seed is seed None."""
+    if isinstance(key, tuple) and key and all(
+            isinstance(k, tuple) and len(k) == 2 and isinstance(k[0], str) for k in key):
+        named = dict(key)
+        if SEED_KEY in named:
+            return named[SEED_KEY], tuple(k for k in key if k[0] != SEED_KEY)
+    return None, key
+
+
 @dataclass(frozen=True)
 class Comparison:
-    """One variant against the baseline on their common defined units."""
+    """One variant against the baseline on their common defined units.
+
+    ``test`` names the primary test (``p_t``, ``p_wilcoxon``, ``ci_*``): ``across seeds`` (per-seed means
+    paired by training seed, cluster bootstrap CI) or ``per unit`` (one training seed; ``note`` then says
+    that it covers evaluation variation only). ``unit_*`` is the per-unit test pooled over seeds.
+    ``mean ± std`` is over ``std_over``. ``family`` is the number of tests in the Holm family.
+    """
 
     variant: str
     baseline: str
-    n: int                    # pairs where both values are defined
-    excluded: int             # pairs left out because either value is undefined
-    mean: float               # variant mean over the n pairs
+    seeds: int                # training seeds (the across-seed n)
+    n: int                    # units where both values are defined, pooled over training seeds
+    excluded: int             # units left out because either value is undefined
+    test: str                 # ACROSS_SEEDS | PER_UNIT
+    note: str                 # ONE_SEED_NOTE with one training seed, else ""
+    std_over: str             # what mean ± std is over: "training seeds", "pairs", "episodes", ...
+    mean: float               # variant: mean of per-seed means (one seed: mean over units)
     std: float
     baseline_mean: float
     baseline_std: float
-    diff: float               # mean(variant - baseline)
-    ci_low: float             # paired bootstrap 95% CI of diff
+    diff: float               # mean(variant - baseline) over the n defined units
+    ci_low: float             # 95% CI of diff: cluster bootstrap (several seeds) or paired bootstrap
     ci_high: float
     t: float
-    p_t: float                # paired t-test
-    p_wilcoxon: float         # Wilcoxon signed-rank
+    p_t: float                # primary paired t-test
+    p_wilcoxon: float         # primary Wilcoxon signed-rank (NaN across fewer than WILCOXON_MIN_SEEDS seeds)
+    unit_t: float             # secondary: per-unit test pooled over training seeds
+    unit_p_t: float
+    unit_p_wilcoxon: float
+    unit_ci_low: float
+    unit_ci_high: float
     p_t_holm: float = math.nan
     p_wilcoxon_holm: float = math.nan
+    unit_p_t_holm: float = math.nan
+    family: int = 0           # tests in the Holm family of p_t_holm
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -135,29 +178,118 @@ def _bootstrap(x: np.ndarray, y: np.ndarray, seed: int, resamples: int) -> tuple
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
+def cluster_statistic(diff: np.ndarray, seed_counts: np.ndarray, unit_counts: np.ndarray) -> np.ndarray:
+    """Mean of ``diff`` (seeds x units, NaN = undefined) over resampled cells, one value per replicate.
+
+    Row b of ``seed_counts`` (replicates x seeds) / ``unit_counts`` (replicates x units) says how often
+    each seed / unit was drawn; a cell drawn i times as a seed and j times as a unit counts i * j times,
+    exactly as in ``diff[np.ix_(seed_draws, unit_draws)]``. NaN where a replicate drew no defined cell.
+    """
+    defined = np.isfinite(diff)
+    d0 = np.where(defined, diff, 0.0)
+    sums = np.sum((seed_counts @ d0) * unit_counts, axis=1)
+    cells = np.sum((seed_counts @ defined.astype(np.float64)) * unit_counts, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(cells > 0, sums / np.where(cells > 0, cells, 1.0), np.nan)
+
+
+def cluster_bootstrap(diff: np.ndarray, seed: int = BOOTSTRAP_SEED,
+                      resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float]:
+    """Percentile 95% CI of the mean paired difference over a crossed (training seed x unit) design.
+
+    Each replicate resamples the training seeds (rows) and the units (columns) with replacement,
+    independently; the statistic is the mean over the resampled defined cells. Seeded: the same numbers
+    every run.
+    """
+    diff = np.asarray(diff, dtype=np.float64)
+    ok = diff[np.isfinite(diff)]
+    if ok.size < 2:
+        return math.nan, math.nan
+    if np.all(ok == ok[0]):
+        return float(ok[0]), float(ok[0])
+    s, u = diff.shape
+    rng = np.random.default_rng(seed)
+    seed_counts = rng.multinomial(s, np.full(s, 1.0 / s), size=resamples).astype(np.float64)
+    unit_counts = rng.multinomial(u, np.full(u, 1.0 / u), size=resamples).astype(np.float64)
+    stat = cluster_statistic(diff, seed_counts, unit_counts)
+    lo, hi = np.nanpercentile(stat, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def seed_matrix(x: np.ndarray, y: np.ndarray, keys: list) -> tuple[list, list, np.ndarray, np.ndarray]:
+    """(seeds, units, variant, baseline) with the values laid out as seeds x units (NaN where absent)."""
+    split = [split_key(k) for k in keys]
+    seeds = sorted({s for s, _ in split}, key=repr)
+    units = sorted({u for _, u in split}, key=repr)
+    si, ui = {s: i for i, s in enumerate(seeds)}, {u: i for i, u in enumerate(units)}
+    xv, yv = np.full((len(seeds), len(units)), np.nan), np.full((len(seeds), len(units)), np.nan)
+    for (s, u), a, b in zip(split, x, y):
+        xv[si[s], ui[u]], yv[si[s], ui[u]] = a, b
+    return seeds, units, xv, yv
+
+
+def _seed_means(m: np.ndarray) -> np.ndarray:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmean(m, axis=1)
+
+
 def compare_pair(variant_name: str, variant: Mapping[Hashable, float], baseline_name: str,
-                 baseline: Mapping[Hashable, float], *, seed: int = BOOTSTRAP_SEED,
+                 baseline: Mapping[Hashable, float], *, units: str = "units", seed: int = BOOTSTRAP_SEED,
                  resamples: int = BOOTSTRAP_RESAMPLES) -> Comparison:
-    x, y, excluded, _ = paired_arrays(variant, baseline, f"{variant_name} vs {baseline_name}")
+    """``units`` names what one unit is ("pairs", "episodes"): what ``mean ± std`` is over with one seed."""
+    x, y, excluded, keys = paired_arrays(variant, baseline, f"{variant_name} vs {baseline_name}")
+    ut, up = _ttest(x, y)
+    uw = _wilcoxon(x, y) if x.size else math.nan
+    ulo, uhi = _bootstrap(x, y, seed, resamples)
+    seeds, unit_keys, xv, yv = seed_matrix(x, y, keys)
+    common = dict(variant=variant_name, baseline=baseline_name, seeds=len(seeds), n=int(x.size),
+                  excluded=excluded, diff=float(np.mean(x - y)) if x.size else math.nan,
+                  unit_t=ut, unit_p_t=up, unit_p_wilcoxon=uw, unit_ci_low=ulo, unit_ci_high=uhi)
+    if len(seeds) >= 2 and None not in seeds:
+        mx, my = _seed_means(xv), _seed_means(yv)
+        sx, sy = summarize(mx), summarize(my)
+        t, p = _ttest(mx, my)
+        w = _wilcoxon(mx, my) if len(seeds) >= WILCOXON_MIN_SEEDS else math.nan
+        lo, hi = cluster_bootstrap(xv - yv, seed, resamples)
+        return Comparison(**common, test=ACROSS_SEEDS, note="", std_over="training seeds",
+                          mean=sx.mean, std=sx.std, baseline_mean=sy.mean, baseline_std=sy.std,
+                          ci_low=lo, ci_high=hi, t=t, p_t=p, p_wilcoxon=w)
     sx, sy = summarize(x), summarize(y)
-    t, p_t = _ttest(x, y)
-    lo, hi = _bootstrap(x, y, seed, resamples)
-    return Comparison(
-        variant=variant_name, baseline=baseline_name, n=int(x.size), excluded=excluded,
-        mean=sx.mean, std=sx.std, baseline_mean=sy.mean, baseline_std=sy.std,
-        diff=float(np.mean(x - y)) if x.size else math.nan, ci_low=lo, ci_high=hi, t=t, p_t=p_t,
-        p_wilcoxon=_wilcoxon(x, y) if x.size else math.nan,
-    )
+    return Comparison(**common, test=PER_UNIT, note=ONE_SEED_NOTE, std_over=units,
+                      mean=sx.mean, std=sx.std, baseline_mean=sy.mean, baseline_std=sy.std,
+                      ci_low=ulo, ci_high=uhi, t=ut, p_t=up, p_wilcoxon=uw)
 
 
-def compare_table(samples: Mapping[str, Mapping[Hashable, float]], baseline: str, *,
+def adjust_family(comparisons: list[Comparison]) -> list[Comparison]:
+    """Holm-adjusted copies: the primary p-values (t and Wilcoxon, each its own family) and the
+    secondary per-unit t, across all of ``comparisons``; ``family`` = tests with a defined primary p."""
+    pt = holm([c.p_t for c in comparisons])
+    pw = holm([c.p_wilcoxon for c in comparisons])
+    pu = holm([c.unit_p_t for c in comparisons])
+    m = int(np.isfinite(pt).sum())
+    return [replace(c, p_t_holm=float(a), p_wilcoxon_holm=float(b), unit_p_t_holm=float(u), family=m)
+            for c, a, b, u in zip(comparisons, pt, pw, pu)]
+
+
+def compare_table(samples: Mapping[str, Mapping[Hashable, float]], baseline: str, *, units: str = "units",
                   seed: int = BOOTSTRAP_SEED, resamples: int = BOOTSTRAP_RESAMPLES) -> list[Comparison]:
     """Every other variant of ``samples`` against ``baseline``; Holm-adjusts across this table."""
     if baseline not in samples:
         raise PairingError(f"baseline {baseline!r} has no values (have: {', '.join(samples)})")
-    rows = [compare_pair(name, vals, baseline, samples[baseline], seed=seed, resamples=resamples)
-            for name, vals in samples.items() if name != baseline]
-    pt = holm([r.p_t for r in rows])
-    pw = holm([r.p_wilcoxon for r in rows])
-    return [Comparison(**{**r.to_dict(), "p_t_holm": float(a), "p_wilcoxon_holm": float(b)})
-            for r, a, b in zip(rows, pt, pw)]
+    return adjust_family([compare_pair(name, vals, baseline, samples[baseline], units=units, seed=seed,
+                                       resamples=resamples)
+                          for name, vals in samples.items() if name != baseline])
+
+
+def seeds_of(units: Mapping[Hashable, float]) -> set:
+    """The training seeds named by the keys of ``units`` (None for keys that name none)."""
+    return {split_key(k)[0] for k in units}
+
+
+def per_seed_means(units: Mapping[Hashable, float]) -> dict:
+    """training seed -> mean of its defined values."""
+    groups = defaultdict(list)
+    for k, v in units.items():
+        groups[split_key(k)[0]].append(v)
+    return {s: summarize(v).mean for s, v in groups.items()}

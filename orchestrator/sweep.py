@@ -4,7 +4,9 @@ A sweep file names a task (or tasks), a model preset, how to collect each task's
 with their parameter grids, training seeds and epochs, which checkpoints to evaluate, the online
 evaluation and the diagnostics with their sizes, resources and the baseline variant. ``load_sweep``
 turns the file into a ``Sweep`` (or one InputError naming file, field and reason) and ``expand`` turns
-a sweep into jobs: collect -> train -> (evaluate, diagnose) per chosen checkpoint -> aggregate.
+a sweep into jobs: collect -> train -> (evaluate, diagnose) per chosen checkpoint -> aggregate, plus one
+evaluate job per (dataset, reference) for the references of ``evaluate.references`` (the oracle and the
+model-free floors of ``dalewm.planning.references``), which need no training.
 
 A job's id is the hash of its resolved configuration (every field that changes its numbers, the ids
 of the jobs it consumes and the store format), never of resources or the sweep's name, so a re-run
@@ -29,6 +31,7 @@ from dalewm.diagnostics.config import DIAGNOSTICS, DiagnosticsConfig
 from dalewm.errors import InputError
 from dalewm.model.config import PRESETS, VARIANTS, resolve_weights
 from dalewm.planning.cem import CEMConfig
+from dalewm.planning.references import REFERENCES, ROLES
 
 STORE_FORMAT = "dalewm-results/1"   # part of every job id: a new store format never reuses old results
 
@@ -101,6 +104,9 @@ class EvaluateSpec:
     budget: int = doc("raw environment steps per episode", 50)
     cem: CEMConfig = doc("the planner: dalewm.planning.cem.CEMConfig fields (samples, iterations, elites, "
                          "var_scale, horizon, receding_horizon, keep_mean)", factory=CEMConfig)
+    references: list[str] = doc(
+        "references evaluated once per dataset on the same episodes, of: "
+        + ", ".join(f"{r} ({ROLES[r]})" for r in REFERENCES) + "; [] turns them off", factory=lambda: list(REFERENCES))
 
 
 @dataclass(frozen=True)
@@ -344,6 +350,7 @@ def parse_sweep(data: Any, where: str, preset_override: str | None = None) -> Sw
     _check_train(sweep, where)
     _check_evaluate(sweep, where)
     _check_diagnostics(sweep, where)
+    _check_units(sweep, where)
     if sweep.resources.sim_workers < 1:
         raise InputError(where, "resources.sim_workers", "must be at least 1")
     if sweep.resources.train_cpus < 1:
@@ -461,6 +468,12 @@ def _check_evaluate(sweep: Sweep, where: str) -> None:
             raise InputError(where, f"evaluate.{name}", "must be at least 1")
     if not e.seeds or len(set(e.seeds)) != len(e.seeds):
         raise InputError(where, "evaluate.seeds", "must list distinct seeds")
+    for i, name in enumerate(e.references):
+        if name not in REFERENCES:
+            raise InputError(where, f"evaluate.references[{i}]",
+                             f"unknown reference {name!r}; known: {', '.join(REFERENCES)}")
+    if len(set(e.references)) != len(e.references):
+        raise InputError(where, "evaluate.references", "names a reference twice")
 
 
 def _check_diagnostics(sweep: Sweep, where: str) -> None:
@@ -474,6 +487,36 @@ def _check_diagnostics(sweep: Sweep, where: str) -> None:
         d.config(sweep.evaluate.cem if sweep.evaluate is not None else None)
     except ValueError as exc:
         raise InputError(where, "diagnostics", str(exc)) from None
+
+
+def _check_units(sweep: Sweep, where: str) -> None:
+    """Every evaluation episode and diagnostic pair comes from its own held-out trajectory (across
+    evaluation seeds too), so the held-out split must hold enough of them. This counts held-out
+    episodes, an upper bound; the jobs check again on the collected data (episodes too short for a
+    goal 24 rows ahead do not count)."""
+    from dalewm.data.dataset import split_episodes
+    from dalewm.data.episodes import trajectories_needed
+    from dalewm.diagnostics.runner import pair_sets
+
+    d = sweep.dataset
+    needs = []
+    if sweep.evaluate is not None:
+        n, seed = sweep.evaluate.episodes, max(sweep.evaluate.seeds)
+        needs.append(("evaluate.episodes", trajectories_needed(n, seed),
+                      f"{n} episodes for each of the evaluation seeds up to {seed}"))
+    cfg = sweep.diagnostics.config(sweep.evaluate.cem if sweep.evaluate is not None else None)
+    for purpose, n in pair_sets(sweep.diagnostics.run, cfg):
+        field_name = "plan_real_pairs" if purpose == "plan_real" else "cem_pairs"
+        needs.append((f"diagnostics.{field_name}", trajectories_needed(n, cfg.seed), f"{n} {purpose} pairs"))
+    for task in sweep.task_list:
+        episodes = dataset_value(d.episodes, task)
+        held_out = len(split_episodes(episodes, seed=d.split_seed).val)
+        for field_name, needed, what in needs:
+            if needed > held_out:
+                raise InputError(where, field_name, f"{what} need {needed} held-out trajectories (one per unit), but "
+                                                    f"{episodes} {task} episodes hold out {held_out}: raise "
+                                                    f"dataset.episodes to at least "
+                                                    f"{-(-needed * episodes // max(held_out, 1))}")
 
 
 def load_sweep(path: str | Path, preset_override: str | None = None) -> Sweep:
@@ -577,7 +620,8 @@ class JobGraph:
 
 def expand(sweep: Sweep) -> JobGraph:
     """collect (per task) -> train (variant x setting x seed) -> evaluate / diagnose (per checkpoint)
-    -> aggregate (the sweep's paired statistics and report)."""
+    -> aggregate (the sweep's paired statistics and report); and per task one evaluate job per
+    reference, on the collected dataset alone (its id does not depend on the variants or seeds)."""
     from dalewm.data.experts import episode_limit
 
     jobs: list[Job] = []
@@ -625,10 +669,35 @@ def expand(sweep: Sweep) -> JobGraph:
                                         (train.id,), f"{train.label} e{epoch} diagnose")
                             jobs.append(job)
                             results.append(job.id)
+        for job in reference_jobs(sweep, task, collect):
+            jobs.append(job)
+            results.append(job.id)
     trains = [j.id for j in jobs if j.kind == "train"]
     jobs.append(_make("aggregate", {"sweep": sweep.name, "baseline": sweep.baseline},
                       tuple(trains + results), f"{sweep.name} aggregate"))
     return JobGraph(sweep, tuple(jobs), resolutions)
+
+
+def reference_jobs(sweep: Sweep, task: str, collect: Job) -> list[Job]:
+    """The evaluate jobs of the sweep's references on ``collect``'s dataset: the variants' episodes
+    (same episodes per seed, seeds and budget); only the oracle plans, so only its job names the CEM."""
+    ev = sweep.evaluate
+    if ev is None:
+        return []
+    out = []
+    for name in ev.references:
+        config = {"task": task, "dataset": collect.id, "reference": name, "episodes": ev.episodes,
+                  "seeds": list(ev.seeds), "budget": ev.budget, "split_seed": sweep.dataset.split_seed}
+        if name == "oracle":
+            config["cem"] = dataclasses.asdict(ev.cem)
+        out.append(_make("evaluate", config, (collect.id,), f"{task} {name} (reference) evaluate"))
+    return out
+
+
+def is_reference_job(job: Job | dict) -> bool:
+    """Whether an evaluate job evaluates a reference (no training job behind it)."""
+    config = job.config if isinstance(job, Job) else job.get("config", {})
+    return "reference" in config
 
 
 def sweep_id(graph: JobGraph) -> str:

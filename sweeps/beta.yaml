@@ -5,7 +5,7 @@ description: PushT online success and Plan-Real / CEM-stage Spearman of DA-LeWM 
 task: pusht
 preset: paper
 dataset:
-  episodes: 1000
+  episodes: 1600                 # 160 held-out trajectories: 3 evaluation seeds x 50 episodes, one trajectory each
   seed: 0
 variants:
   lewm: {}

@@ -6,7 +6,7 @@ description: LeWM, No-SIGReg, Inverse-only and DA-LeWM on PushT, TwoRoom, Reache
 tasks: [pusht, tworoom, reacher, cube]
 preset: paper
 dataset:
-  episodes: {pusht: 1000, tworoom: 1000, reacher: 1000, cube: 1000}
+  episodes: {pusht: 1600, tworoom: 1600, reacher: 1600, cube: 1600}   # 160 held-out: 3 x 50 episodes, one trajectory each
   seed: 0
 variants:
   lewm: {}

@@ -6,7 +6,7 @@ description: tiny end-to-end sweep (collect, train, evaluate, diagnose, aggregat
 tasks: [tworoom, reacher]
 preset: tiny
 dataset:
-  episodes: {tworoom: 16, reacher: 20}
+  episodes: {tworoom: 80, reacher: 80}   # 8 held-out trajectories: one per evaluation episode or pair
   max_steps: {tworoom: 60, reacher: 60}
   seed: 0
 variants:

@@ -1,28 +1,31 @@
-# A CPU-scale experiment that means something on 2 cores (about 1.5 hours): LeWM vs DA-LeWM on
-# TwoRoom with the `small` preset, 4 epochs of 600 expert episodes (about 2900 steps of batch 64),
-# the checkpoints after epochs 2 and 4 evaluated online with the paper's full CEM (300 x 30) and
+# A CPU-scale experiment that can carry a claim: LeWM vs DA-LeWM on TwoRoom with the `small` preset,
+# 3 training seeds, 700 expert episodes (70 held-out trajectories: 3 evaluation seeds x 20 episodes,
+# each from its own trajectory), 3 epochs of 700 steps of batch 64, the last checkpoint evaluated
+# online with the paper's full CEM (300 x 30) beside the references (oracle, greedy, random) and
 # measured by every diagnostic on the paper's pair counts.
 #   orchestrator sweep sweeps/tworoom_cpu.yaml --store runs/tworoom_cpu
 name: tworoom_cpu
-description: TwoRoom, small preset, LeWM vs DA-LeWM over 4 epochs (about 2900 CPU training steps)
+description: TwoRoom, small preset, LeWM vs DA-LeWM, 3 training seeds of 2100 CPU training steps
 task: tworoom
 preset: small
 dataset:
-  episodes: 600
+  episodes: 700
   seed: 0
 variants:
   lewm: {}
   dalewm: {}
 baseline: lewm
 train:
-  seeds: [0]
-  epochs: 4
-  checkpoints: [2, 4]
+  seeds: [0, 1, 2]
+  epochs: 3
+  checkpoints: last
+  max_steps_per_epoch: 700
   max_val_steps: 20
 evaluate:
   episodes: 20
   seeds: [0, 1, 2]
   budget: 50
+  references: [oracle, greedy, random]
   cem: {samples: 300, iterations: 30, elites: 30, horizon: 5, receding_horizon: 5, var_scale: 1.0}
 diagnostics:
   run: [plan_real, cem_stage, cost_range_ratio, disp_action_spearman, probes, margin, elite_geometry]

@@ -6,7 +6,7 @@ description: LeWM, No-SIGReg, Inverse-only, All-heads and DA-LeWM on PushT, ever
 task: pusht
 preset: paper
 dataset:
-  episodes: 1000
+  episodes: 1600                 # 160 held-out trajectories: 3 evaluation seeds x 50 episodes, one trajectory each
   seed: 0
 variants:
   lewm: {}

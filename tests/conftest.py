@@ -38,14 +38,16 @@ def _collect(tmp_path_factory, task: str, policy: str, episodes: int, resolution
 
 @pytest.fixture(scope="session")
 def tiny_tworoom(tmp_path_factory):
-    """20 expert TwoRoom episodes of at most 60 steps at 32 px."""
-    return _collect(tmp_path_factory, "tworoom", "expert", 20, 32, 60)
+    """300 expert TwoRoom episodes of at most 60 steps at 32 px: 30 held-out trajectories, enough for
+    evaluations and pair sets whose units each come from their own trajectory."""
+    return _collect(tmp_path_factory, "tworoom", "expert", 300, 32, 60)
 
 
 @pytest.fixture(scope="session")
 def tiny_pusht(tmp_path_factory):
-    """12 random-policy PushT episodes of 40 steps at 32 px (cheap; for layout and plumbing tests)."""
-    return _collect(tmp_path_factory, "pusht", "random", 12, 32, 40)
+    """60 random-policy PushT episodes of 40 steps at 32 px (cheap; for layout and plumbing tests):
+    6 held-out trajectories."""
+    return _collect(tmp_path_factory, "pusht", "random", 60, 32, 40)
 
 
 def perturbed_tiny_lewm(seed: int = 0):

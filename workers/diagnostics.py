@@ -4,8 +4,9 @@ A thin adapter: ``dalewm.diagnostics.runner.run_suite`` does the science; this m
 ModelAccess that calls the model server (encode / latent_costs / plan, several calls in flight so the
 server can merge them) and a RealWorld that splits each batch of rollouts over the simulation workers
 (in contiguous row blocks, so results concatenate in order and numbers do not depend on the number of
-workers). Real costs and task states of the returned final states are computed in this process with
-one local task instance (``task_cost`` / ``task_state`` are pure functions of a state).
+workers). Real costs (every real cost the task has: ``paper``, and ``pose`` on PushT) and task states
+of the returned final states are computed in this process with one local task instance (they are
+pure functions of a state).
 """
 
 from __future__ import annotations
@@ -16,10 +17,11 @@ import numpy as np
 import ray
 
 from dalewm.data.dataset import Dataset, open_dataset
-from dalewm.diagnostics.access import task_costs, task_states
+from dalewm.diagnostics.access import task_states
 from dalewm.diagnostics.config import DiagnosticsConfig
 from dalewm.diagnostics.runner import Progress, check_which, run_suite, subject_for
 from dalewm.envs import make
+from dalewm.envs.real_costs import real_cost_names, real_costs_batch
 from dalewm.planning.model_spec import check_spec
 from dalewm.planning.protocol import Observations
 from dalewm.results import StageResult
@@ -62,14 +64,15 @@ class SimWorkersWorld:
         if not workers:
             raise ValueError("at least one simulation worker is needed")
         self.workers, self.task_name, self.task = list(workers), task_name, task
+        self.real_costs = real_cost_names(task)
 
     def final_states(self, states: np.ndarray, raw_actions: np.ndarray) -> RayPending:
         blocks = np.array_split(np.arange(len(states)), min(len(self.workers), len(states)))
         refs = [w.rollout.remote(self.task_name, states[b], raw_actions[b]) for w, b in zip(self.workers, blocks)]
         return RayPending(refs, np.concatenate)
 
-    def task_cost(self, final_states: np.ndarray, goal_states: np.ndarray) -> np.ndarray:
-        return task_costs(self.task, final_states, goal_states)
+    def real_cost(self, name: str, final_states: np.ndarray, goal_states: np.ndarray) -> np.ndarray:
+        return real_costs_batch(self.task, name, final_states, goal_states)
 
     def task_state(self, states: np.ndarray) -> np.ndarray:
         return task_states(self.task, states)

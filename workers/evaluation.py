@@ -12,6 +12,10 @@ calls are re-issued (``max_task_retries``). The result holds exactly the planned
 
 ``online_success`` is in percent (the paper's unit): the mean over evaluation seeds of each seed's
 success rate; n is the number of episodes behind it (seeds x episodes per seed).
+
+``evaluate_reference`` runs a reference (``dalewm.planning.references``) on the same episodes: the
+``oracle`` through ``evaluate`` like any model, the model-free ``greedy`` and ``random`` controllers
+on simulation workers alone (no model server). Their result has the same layout.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from dalewm.planning.actions import FRAMESKIP
 from dalewm.planning.cem import CEMConfig
 from dalewm.planning.model_spec import ModelInfo, check_spec, model_info
 from dalewm.planning.mpc import BUDGET, EpisodeResult, EpisodeSpec, evaluation_episodes
+from dalewm.planning.references import REFERENCES
 from dalewm.results import StageResult
 from dalewm.version import code_version
 from workers.model_server import start_model_server, stop_model_server
@@ -61,6 +66,24 @@ def check_compatible(info: ModelInfo, ds: Dataset, split: Split, where: str = "m
                                          "evaluation episodes would not be held out (pass its split seed)")
 
 
+def _episode_plan(dataset_path, eval_seeds: Sequence[int], episodes: int, workers: int, split_seed: int):
+    """(dataset, split, seeds, plan) of an evaluation, or an InputError for bad sizes or too few trajectories."""
+    if episodes < 1:
+        raise InputError("--episodes", str(episodes), "must be at least 1")
+    if workers < 1:
+        raise InputError("--workers", str(workers), "must be at least 1")
+    seeds = [int(s) for s in eval_seeds]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise InputError("--eval-seeds", " ".join(map(str, seeds)), "needs at least one seed and no repeats")
+    ds = open_dataset(dataset_path)
+    split = split_episodes(ds.num_episodes, seed=split_seed)
+    try:
+        plan = evaluation_plan(ds, split, seeds, episodes)
+    except ValueError as exc:
+        raise InputError(str(ds.path), "episodes", str(exc)) from exc
+    return ds, split, seeds, plan
+
+
 def spec_record(spec: dict, info: ModelInfo) -> dict:
     """The JSON-able record of a model spec kept with the result."""
     out = {k: (str(v) if isinstance(v, Path) else v) for k, v in spec.items() if k not in ("model", "norm")}
@@ -76,10 +99,14 @@ def _is_unreachable_server(exc: Exception) -> bool:
     return isinstance(cause, ray.exceptions.RayActorError)
 
 
-def run_chunks(chunks: list[list[EpisodeSpec]], task: str, resolution: int, server, model_key: str, cem: CEMConfig,
-               info: ModelInfo, *, workers: int, budget: int, max_failures: int, name: str | None,
-               progress: Callable[[int, int], None] | None, report: dict) -> dict[tuple[int, int], EpisodeResult]:
-    """Run every chunk on ``workers`` simulation workers; returns one result per planned episode."""
+def run_chunks(chunks: list[list[EpisodeSpec]], resolution: int, submit: Callable, *, workers: int,
+               max_failures: int, name: str | None, progress: Callable[[int, int], None] | None,
+               report: dict) -> dict[tuple[int, int], EpisodeResult]:
+    """Run every chunk on ``workers`` simulation workers; returns one result per planned episode.
+
+    ``submit(worker, chunk)`` starts a chunk on a worker and returns the call's object ref (a dict of
+    results keyed by (eval_seed, episode)).
+    """
     expected = {spec.key for chunk in chunks for spec in chunk}
     results: dict[tuple[int, int], EpisodeResult] = {}
     generation = [0] * workers
@@ -101,7 +128,7 @@ def run_chunks(chunks: list[list[EpisodeSpec]], task: str, resolution: int, serv
         while queued or in_flight:
             while queued and free:
                 slot, c = free.popleft(), queued.popleft()
-                ref = pool[slot].run_episodes.remote(task, server, model_key, chunks[c], cem, info.norm, budget)
+                ref = submit(pool[slot], chunks[c])
                 in_flight[ref] = (slot, c)
             (ref,), _ = ray.wait(list(in_flight), num_returns=1)
             slot, c = in_flight.pop(ref)
@@ -157,20 +184,8 @@ def evaluate(model_spec: dict, dataset_path, eval_seeds: Sequence[int] = (0, 1, 
     ``report`` (a dict) receives run statistics that are not results: wall time, server statistics
     and fault counts. Returns StageResult(stage='evaluate').
     """
-    if episodes < 1:
-        raise InputError("--episodes", str(episodes), "must be at least 1")
-    if workers < 1:
-        raise InputError("--workers", str(workers), "must be at least 1")
-    seeds = [int(s) for s in eval_seeds]
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise InputError("--eval-seeds", " ".join(map(str, seeds)), "needs at least one seed and no repeats")
     check_spec(model_spec)
-    ds = open_dataset(dataset_path)
-    split = split_episodes(ds.num_episodes, seed=split_seed)
-    try:
-        plan = evaluation_plan(ds, split, seeds, episodes)
-    except ValueError as exc:
-        raise InputError(str(ds.path), "episodes", str(exc)) from exc
+    ds, split, seeds, plan = _episode_plan(dataset_path, eval_seeds, episodes, workers, split_seed)
     if server is None:  # refuse an unusable model before any actor starts
         check_compatible(model_info(model_spec), ds, split)
     report = report if report is not None else {}
@@ -184,18 +199,58 @@ def evaluate(model_spec: dict, dataset_path, eval_seeds: Sequence[int] = (0, 1, 
         check_compatible(info, ds, split)
         specs = [spec for seed in seeds for spec in plan[seed]]
         size = chunk_episodes or max(1, min(-(-max_batch // workers), -(-len(specs) // workers)))
-        results = run_chunks(_chunks(specs, size), ds.task, ds.resolution, server, model_key, cem, info,
-                             workers=workers, budget=budget, max_failures=max_failures, name=name,
-                             progress=progress, report=report)
+
+        def submit(actor, chunk):
+            return actor.run_episodes.remote(ds.task, server, model_key, chunk, cem, info.norm, budget)
+
+        results = run_chunks(_chunks(specs, size), ds.resolution, submit, workers=workers,
+                             max_failures=max_failures, name=name, progress=progress, report=report)
         report["server"] = ray.get(server.stats.remote())
     finally:
         if own_server:
             stop_model_server(server)
     report["wall_s"] = time.perf_counter() - t0
-    return _stage_result(model_spec, info, ds, split, seeds, episodes, plan, results, cem, budget)
+    return _stage_result(spec_record(model_spec, info), ds, split, seeds, episodes, plan, results, cem, budget)
 
 
-def _stage_result(spec, info, ds, split, seeds, episodes, plan, results, cem, budget) -> StageResult:
+def evaluate_reference(reference: str, dataset_path, eval_seeds: Sequence[int] = (0, 1, 2), episodes: int = 50,
+                       workers: int = 2, cem: CEMConfig = CEMConfig(),
+                       progress: Callable[[int, int], None] | None = None, *, split_seed: int = 0,
+                       budget: int = BUDGET, oracle_cost: str | None = None, max_failures: int = 3,
+                       name: str | None = None, report: dict | None = None) -> StageResult:
+    """Evaluate the reference ``reference`` (``oracle``, ``greedy`` or ``random``) on the episodes that
+    ``evaluate`` gives every model of ``dataset_path``; the same StageResult layout, with
+    ``attrs['reference']`` naming it. ``cem`` and ``oracle_cost`` concern the oracle only."""
+    if reference not in REFERENCES:
+        raise InputError("reference", reference, f"unknown reference; known: {', '.join(REFERENCES)}")
+    if reference == "oracle":
+        ds = open_dataset(dataset_path)
+        spec = {"kind": "oracle", "task": ds.task, "dataset": str(Path(ds.path).resolve()), "split_seed": split_seed}
+        if oracle_cost is not None:
+            spec["cost"] = oracle_cost
+        out = evaluate(spec, dataset_path, eval_seeds, episodes, workers, cem, progress, split_seed=split_seed,
+                       budget=budget, max_failures=max_failures, name=name, report=report)
+        out.attrs["reference"] = reference
+        return out
+    ds, split, seeds, plan = _episode_plan(dataset_path, eval_seeds, episodes, workers, split_seed)
+    report = report if report is not None else {}
+    t0 = time.perf_counter()
+    specs = [spec for seed in seeds for spec in plan[seed]]
+    size = max(1, -(-len(specs) // workers))
+
+    def submit(actor, chunk):
+        return actor.run_controller.remote(ds.task, reference, chunk, budget)
+
+    results = run_chunks(_chunks(specs, size), ds.resolution, submit, workers=workers, max_failures=max_failures,
+                         name=name, progress=progress, report=report)
+    report["wall_s"] = time.perf_counter() - t0
+    out = _stage_result({"kind": "reference", "name": reference}, ds, split, seeds, episodes, plan, results, None,
+                        budget)
+    out.attrs["reference"] = reference
+    return out
+
+
+def _stage_result(model_record, ds, split, seeds, episodes, plan, results, cem, budget) -> StageResult:
     shape = (len(seeds), episodes)
     success = np.zeros(shape, dtype=bool)
     steps = np.zeros(shape, dtype=np.int64)
@@ -221,11 +276,11 @@ def _stage_result(spec, info, ds, split, seeds, episodes, plan, results, cem, bu
         "online_success_per_seed": per_seed.tolist(),
         "online_success_std": float(per_seed.std(ddof=1)) if len(seeds) > 1 else 0.0,
         "pair_fields": list(PAIR_FIELDS),
-        "model": spec_record(spec, info),
+        "model": model_record,
         "task": ds.task,
         "dataset": ds.identity(),
         "split": {"seed": split.seed, "val_fraction": split.val_fraction, "val": split.val.tolist()},
-        "cem": cem.to_dict(),
+        "cem": cem.to_dict() if cem is not None else None,   # None: a model-free controller plans nothing
         "budget": budget,
         "goal_offset": GOAL_OFFSET,
         "code_version": code_version(),

@@ -1,6 +1,10 @@
 """The model server: one async Ray actor that holds world models and batches plan requests.
 
-Simulation workers and diagnostics send it plan requests; it merges the requests in flight from all
+Simulation workers and diagnostics send it plan requests; each carries the action decoder it is
+executed with (the task's action box with the model's action statistics, checked against the ones
+the server holds), and the planner projects every candidate onto that box before the model scores it.
+``latent_costs`` and ``predict`` score candidates as given: callers send projected ones
+(``dalewm.diagnostics.plan_real``). It merges the requests in flight from all
 callers (up to ``max_batch``, waiting at most ``max_wait_ms`` after the first for more) into one
 batched CEM per (model, CEM configuration), runs it on its device, and answers each caller. SPEC 12:
 a plain asyncio actor batched better than Ray Serve here. A batch can only hold requests that are in
@@ -152,7 +156,14 @@ class ModelServer:
         if not isinstance(req, PlanRequest):
             raise TypeError(f"plan takes PlanRequest objects, got {type(req).__name__}")
         check_snapshot_iters(req.snapshot_iters, req.cem)
-        res = self._info[key].resolution
+        info = self._info[key]
+        norm, dec = info.norm, req.normalizer
+        if (dec.block_dim != info.block_dim or not np.array_equal(np.asarray(dec.mean, dtype=np.float64),
+                                                                 np.asarray(norm.action_mean, dtype=np.float64))
+                or not np.array_equal(np.asarray(dec.std, dtype=np.float64), np.asarray(norm.action_std, dtype=np.float64))):
+            raise ValueError(f"model {key!r}: the request's action decoder does not use the model's action statistics "
+                             f"(its candidates would be projected and executed with another normalisation)")
+        res = info.resolution
         for obs in (req.start, req.goal):
             if res is not None and obs.pixels.shape[1:3] != (res, res):
                 raise ValueError(f"model {key!r} plans from {res}x{res} frames, got {obs.pixels.shape[1:3]}")

@@ -7,7 +7,9 @@ restores each episode's state before rendering or stepping it).
 
 ``run_episodes`` steps its episodes in lock-step and asks the model server for the plans of all
 active episodes in one call, so that the server can merge them (and those of other workers) into
-one batch. ``rollout`` serves the diagnostics: real final states of given raw action sequences.
+one batch. ``run_controller`` runs the same episodes with a model-free reference controller
+(``dalewm.planning.references``), no model server involved. ``rollout`` serves the diagnostics: real
+final states of given raw action sequences.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from dalewm.envs import make, rollout_batch
 from dalewm.planning.actions import task_normalizer
 from dalewm.planning.cem import CEMConfig
 from dalewm.planning.mpc import BUDGET, EpisodeResult, EpisodeSpec, run_episodes
+from dalewm.planning.references import make_controller, run_controller_episodes
 
 
 @ray.remote(num_cpus=1)
@@ -51,6 +54,13 @@ class SimWorker:
             return ray.get(server.plan.remote(model_key, list(requests)))
 
         results = run_episodes(task, episodes, task_normalizer(task, norm), cem, planner, budget=budget)
+        self.episodes_run += len(results)
+        return {r.key: r for r in results}
+
+    def run_controller(self, task_name: str, controller: str, episodes: list[EpisodeSpec],
+                       budget: int = BUDGET) -> dict[tuple[int, int], EpisodeResult]:
+        """Run ``episodes`` with the reference controller ``controller``; results keyed by (eval_seed, episode)."""
+        results = run_controller_episodes(self._task(task_name), episodes, make_controller(controller), budget=budget)
         self.episodes_run += len(results)
         return {r.key: r for r in results}
 

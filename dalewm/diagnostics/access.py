@@ -6,7 +6,8 @@ server and the simulation workers). The diagnostics only ever ask for
   model: encode(obs) -> (B, D); latent_costs(start, goal, candidates) -> (R, S);
          plan(requests) -> PlanResults (with snapshots, elites and their predicted final latents)
   real:  final_states(states (N, Ds), raw_actions (N, T, A)) -> (N, Ds) after the T raw actions;
-         task_cost(final_states, goal_states) -> (N,); task_state(states) -> (N, Dt)
+         real_costs: the names of the task's real costs (``paper`` first; PushT adds ``pose``);
+         real_cost(name, final_states, goal_states) -> (N,); task_state(states) -> (N, Dt)
 
 Calls that can run remotely return a ``Pending`` (``.result()`` blocks), so a caller can put model work
 and simulator work in flight together; the local implementations compute eagerly and return ``Ready``.
@@ -20,6 +21,7 @@ import numpy as np
 import torch
 
 from dalewm.envs import task_states
+from dalewm.envs.real_costs import real_cost_names, real_costs_batch
 from dalewm.planning.model_cost import context_grouped, default_requests_per_call, encode_grouped, goal_cost
 from dalewm.planning.planner import plan_mixed
 from dalewm.planning.protocol import Observations, WorldModel
@@ -48,9 +50,11 @@ class ModelAccess(Protocol):
 
 
 class RealWorld(Protocol):
+    real_costs: tuple[str, ...]
+
     def final_states(self, states: np.ndarray, raw_actions: np.ndarray) -> Pending: ...
 
-    def task_cost(self, final_states: np.ndarray, goal_states: np.ndarray) -> np.ndarray: ...
+    def real_cost(self, name: str, final_states: np.ndarray, goal_states: np.ndarray) -> np.ndarray: ...
 
     def task_state(self, states: np.ndarray) -> np.ndarray: ...
 
@@ -90,22 +94,15 @@ class LocalRealWorld:
 
     def __init__(self, task):
         self.task = task
+        self.real_costs = real_cost_names(task)
 
     def final_states(self, states: np.ndarray, raw_actions: np.ndarray) -> Ready:
         from dalewm.envs.base import rollout_batch
 
         return Ready(rollout_batch(self.task, states, raw_actions)[:, -1].copy())
 
-    def task_cost(self, final_states: np.ndarray, goal_states: np.ndarray) -> np.ndarray:
-        return task_costs(self.task, final_states, goal_states)
+    def real_cost(self, name: str, final_states: np.ndarray, goal_states: np.ndarray) -> np.ndarray:
+        return real_costs_batch(self.task, name, final_states, goal_states)
 
     def task_state(self, states: np.ndarray) -> np.ndarray:
         return task_states(self.task, states)
-
-
-def task_costs(task, final_states: np.ndarray, goal_states: np.ndarray) -> np.ndarray:
-    """task.task_cost row by row: (N, Ds), (N, Ds) -> (N,) float64."""
-    final_states, goal_states = np.asarray(final_states), np.asarray(goal_states)
-    if final_states.shape != goal_states.shape:
-        raise ValueError(f"final and goal states differ in shape: {final_states.shape} vs {goal_states.shape}")
-    return np.asarray([task.task_cost(s, g) for s, g in zip(final_states, goal_states)], dtype=np.float64)

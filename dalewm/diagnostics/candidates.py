@@ -2,8 +2,12 @@
 
 Why: a variant comparison is paired over candidates too: every model must rank the *same* action
 sequences of the same pair. A pair's random population depends only on (seed, purpose, pair index)
-and is drawn from N(0, I) in z-scored action-block space, in float32, so the model (which computes in
-float32) and the simulator rollout (float64 of the very same values) see identical actions.
+and is drawn from N(0, I) in z-scored action-block space, in float32. Before anything scores it, the
+diagnostics project it onto the task's action box with the model's action statistics
+(``dalewm.planning.projection.project_blocks``): the projected float32 candidate decodes to raw actions
+inside the box that re-encode to it bit for bit, so the model (which scores the float32 candidate) and
+the simulator rollout (which executes its decoded raw actions) see identical actions. Unprojected,
+N(0, I) draws beyond the box would be clipped by the simulator but not for the model.
 """
 
 from __future__ import annotations

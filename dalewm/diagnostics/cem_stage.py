@@ -4,8 +4,11 @@ For each of 15 held-out pairs the full CEM of the online planner runs (300 sampl
 top 30 elites) with a seed derived from (diagnostic seed, pair index). The latent costs the CEM itself
 computed are compared with the real costs of rolling out the same candidates at three stages:
 random (iteration 0) and mid (iteration 15) on min(S, max(2E, 64)) = 64 candidates subsampled uniformly
-(seeded) from the population, and elite, the final top-30 elites. The same runs feed elite_geometry
-(their predicted final latents and real final task states).
+(seeded) from the population, and elite, the final top-30 elites. The CEM projects its candidates
+onto the action box before scoring them (``dalewm.planning.projection``), so the population the model
+scored is exactly the one rolled out. One result per real cost of the task
+(``dalewm.diagnostics.real_cost``). The same runs feed elite_geometry (their predicted final latents
+and real final task states).
 """
 
 from __future__ import annotations
@@ -23,7 +26,9 @@ from dalewm.diagnostics.outcomes import submit_outcomes
 from dalewm.diagnostics.pairs import PairSet, add_pairs
 from dalewm.diagnostics.pipeline import chunks, in_order
 from dalewm.diagnostics.ranks import distinct_counts, spearman, tie_groups
+from dalewm.diagnostics.real_cost import stage_name
 from dalewm.diagnostics.summary import summarize_pairs
+from dalewm.envs.real_costs import PAPER
 from dalewm.planning.cem import CEMConfig
 from dalewm.planning.requests import PlanRequest, PlanResult
 from dalewm.results import StageResult
@@ -39,7 +44,7 @@ class CemRuns:
     plans: list[PlanResult]
     iterations: dict[str, int]          # stage -> CEM iteration (elite: the last one)
     latent_cost: dict[str, np.ndarray]  # stage -> (P, n_stage)
-    real_cost: dict[str, np.ndarray]    # stage -> (P, n_stage)
+    real_costs: dict[str, dict[str, np.ndarray]]  # real cost name -> stage -> (P, n_stage), ``paper`` first
     elite_task_state: np.ndarray        # (P, E, Dt) real final task states of the final elites
 
 
@@ -57,10 +62,12 @@ def request_seed(seed: int, pair: int) -> int:
     return int(np.random.SeedSequence([int(seed), 0xCE5, int(pair)]).generate_state(1, np.uint32)[0])
 
 
-def plan_requests_for(pairs: PairSet, cfg: DiagnosticsConfig, first_pair: int = 0) -> list[PlanRequest]:
+def plan_requests_for(pairs: PairSet, cfg: DiagnosticsConfig, normalizer: ActionNormalizer,
+                      first_pair: int = 0) -> list[PlanRequest]:
     cem = cem_config(cfg)
     snaps = (0, cfg.resolved_mid_iteration)
-    return [PlanRequest(pairs.start.take([i]), pairs.goal.take([i]), request_seed(cfg.seed, first_pair + i), cem, snaps)
+    return [PlanRequest(pairs.start.take([i]), pairs.goal.take([i]), request_seed(cfg.seed, first_pair + i), cem, snaps,
+                        normalizer=normalizer)
             for i in range(len(pairs))]
 
 
@@ -90,7 +97,7 @@ def run_cem_stage(model: ModelAccess, real: RealWorld, normalizer: ActionNormali
     bounds = {"random": slice(0, k), "mid": slice(k, 2 * k), "elite": slice(2 * k, 2 * k + cfg.elites)}
 
     def submit_plan(sl: slice):
-        return lambda: (sl, model.plan(plan_requests_for(pairs.take(sl), cfg, sl.start)))
+        return lambda: (sl, model.plan(plan_requests_for(pairs.take(sl), cfg, normalizer, sl.start)))
 
     def submit_rollouts(sl: slice, pending_plan):
         def go():
@@ -102,13 +109,15 @@ def run_cem_stage(model: ModelAccess, real: RealWorld, normalizer: ActionNormali
 
     p = len(pairs)
     latent = np.empty((p, 2 * k + cfg.elites))
-    real_cost = np.empty_like(latent)
+    real_cost = {name: np.empty_like(latent) for name in real.real_costs}
     elite_states = None
     plans_all: list[PlanResult] = []
     planned = in_order(submit_plan(sl) for sl in chunks(p, cfg.pairs_per_call))
     for sl, plans, lat, outcome in in_order(submit_rollouts(sl, pp) for sl, pp in planned):
         res = outcome.result()
-        latent[sl], real_cost[sl] = lat, res.cost
+        latent[sl] = lat
+        for name in real_cost:
+            real_cost[name][sl] = res.costs[name]
         if elite_states is None:
             elite_states = np.empty((p, cfg.elites, res.final_task_state.shape[-1]))
         elite_states[sl] = res.final_task_state[:, bounds["elite"]]
@@ -117,25 +126,28 @@ def run_cem_stage(model: ModelAccess, real: RealWorld, normalizer: ActionNormali
             progress(sl.stop)
     iterations = {"random": 0, "mid": cfg.resolved_mid_iteration, "elite": cfg.iterations - 1}
     return CemRuns(pairs, plans_all, iterations, {s: latent[:, b] for s, b in bounds.items()},
-                   {s: real_cost[:, b] for s, b in bounds.items()}, elite_states)
+                   {name: {s: cost[:, b] for s, b in bounds.items()} for name, cost in real_cost.items()},
+                   elite_states)
 
 
-def cem_stage_result(runs: CemRuns, cfg: DiagnosticsConfig) -> StageResult:
-    out = StageResult("cem_stage")
+def cem_stage_result(runs: CemRuns, cfg: DiagnosticsConfig, real_cost: str = PAPER) -> StageResult:
+    """StageResult ``cem_stage`` (or ``cem_stage.<real_cost>``) against one of the runs' real costs."""
+    real = runs.real_costs[real_cost]
+    out = StageResult(stage_name("cem_stage", real_cost))
     add_pairs(out, runs.pairs.as_array())
     tol = cfg.real_tie_tolerance
-    rho = np.stack([spearman(runs.latent_cost[s], tie_groups(runs.real_cost[s], tol)) for s in STAGES], 1)
-    distinct = np.stack([distinct_counts(runs.real_cost[s], tol) for s in STAGES], 1)
+    rho = np.stack([spearman(runs.latent_cost[s], tie_groups(real[s], tol)) for s in STAGES], 1)
+    distinct = np.stack([distinct_counts(real[s], tol) for s in STAGES], 1)
     out.add_array("spearman", ("pair", "stage"), rho)
     out.add_array("real_distinct", ("pair", "stage"), distinct)
     summaries = {}
     for j, stage in enumerate(STAGES):
         out.add_array(f"latent_cost_{stage}", ("pair", f"{stage}_candidate"), runs.latent_cost[stage])
-        out.add_array(f"real_cost_{stage}", ("pair", f"{stage}_candidate"), runs.real_cost[stage])
+        out.add_array(f"real_cost_{stage}", ("pair", f"{stage}_candidate"), real[stage])
         summary = summarize_pairs(rho[:, j], distinct[:, j], cfg.low_support_below)
         summaries[stage] = summary.to_dict()
         out.add_metric(f"cem_stage_spearman_{stage}", summary.mean, summary.defined)
-    out.attrs.update(stages=list(STAGES), stage_iterations=runs.iterations, summary=summaries,
+    out.attrs.update(stages=list(STAGES), stage_iterations=runs.iterations, summary=summaries, real_cost=real_cost,
                      cem=cem_config(cfg).to_dict(), stage_candidates=stage_size(cfg),
                      request_seeds=[request_seed(cfg.seed, i) for i in range(len(runs.pairs))])
     return out

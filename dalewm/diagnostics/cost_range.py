@@ -4,6 +4,8 @@ A ratio near 1 means the planner sees almost the same objective for every plan (
 collapse: about 1.005x against LeWM's 3-30x). Per pair over the plan_real population; the metric is
 the arithmetic mean over pairs whose minimum latent cost is positive (a zero minimum, i.e. a predicted
 latent exactly on the goal, has no finite ratio and is counted as undefined).
+It involves no real cost (latent costs only), so unlike plan_real and margin it is stored once, with
+no ``real_cost`` coordinate, on every task.
 """
 
 from __future__ import annotations

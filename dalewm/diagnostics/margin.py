@@ -10,7 +10,8 @@ changes no ranking). Per pair of (start, goal), over its N candidates:
   q = fraction of the N (N - 1) / 2 candidate pairs whose real costs differ,
   holds = tau_a >= q (2p - 1), the tie-aware bound (each margin pair is concordant, so it must hold;
       it checks the implementation and the numbers, and is False where p is NaN).
-For the oracle (c_lat = c_real exactly) kappa = 1, eta = 0 and p = 1. Which real costs count as
+For the oracle (c_lat = c_real exactly for the real cost it plans on: ``pose`` on PushT, ``paper``
+elsewhere) kappa = 1, eta = 0 and p = 1. Which real costs count as
 distinct (for p, q and tau_a) follows the tie groups of ``dalewm.diagnostics.ranks.tie_groups`` at
 ``tie_tolerance``, as for the Spearman diagnostics; kappa, eta and the margins use the costs themselves.
 """
@@ -23,6 +24,8 @@ import numpy as np
 
 from dalewm.diagnostics.pairs import add_pairs
 from dalewm.diagnostics.ranks import kendall_tau_a, tie_groups
+from dalewm.diagnostics.real_cost import stage_name
+from dalewm.envs.real_costs import PAPER
 from dalewm.results import StageResult
 
 # Slack for the bound check: tau_a and q (2p - 1) are ratios of integer counts over one denominator.
@@ -70,10 +73,11 @@ def margin_check(latent_cost: np.ndarray, real_cost: np.ndarray, tie_tolerance: 
 
 
 def margin_result(latent_cost: np.ndarray, real_cost: np.ndarray, pairs_array: np.ndarray,
-                  tie_tolerance: float = 0.0) -> StageResult:
-    """StageResult 'margin': per-pair arrays and the means of p, kappa and tau_a over defined pairs."""
+                  tie_tolerance: float = 0.0, real_cost_name: str = PAPER) -> StageResult:
+    """StageResult 'margin' (or 'margin.<real cost>' for another than the paper's real cost): per-pair
+    arrays and the means of p, kappa and tau_a over defined pairs."""
     check = margin_check(latent_cost, real_cost, tie_tolerance)
-    out = StageResult("margin")
+    out = StageResult(stage_name("margin", real_cost_name))
     add_pairs(out, pairs_array)
     for name in ("kappa", "p", "tau_a", "q", "holds"):
         out.add_array(name, ("pair",), getattr(check, name))
@@ -86,6 +90,6 @@ def margin_result(latent_cost: np.ndarray, real_cost: np.ndarray, pairs_array: n
     out.attrs.update(
         bound_holds=int(check.holds.sum()), bound_checked=int(defined.sum()),
         bound_gap_mean=float(gap.mean()) if len(gap) else float("nan"),
-        q_mean=float(check.q.mean()),
+        q_mean=float(check.q.mean()), real_cost=real_cost_name,
     )
     return out

@@ -1,9 +1,11 @@
 """Real outcomes of candidate plans: simulator rollouts from each pair's start state, scored vs its goal.
 
-The real cost of a candidate is ``task.task_cost(s_H, s_g)`` of the state s_H reached after its
-H x 5 raw actions (``ActionNormalizer.to_raw`` of the z-scored blocks, clipped to the action box) from
-the pair's start state, against the pair's goal state (the dataset row start + 24): the unweighted L2
-on the task's diagnostic state, never shown to the planner.
+The real costs of a candidate are those of the state s_H reached after its H x 5 raw actions
+(``ActionNormalizer.to_raw`` of the z-scored blocks; candidates are projected onto the action box
+before anything scores them, so nothing is clipped here) from the pair's start state, against the
+pair's goal state (the dataset row start + 24), under every real cost the task has
+(``dalewm.envs.real_costs``): ``paper``, the unweighted L2 on the task's diagnostic state, and on
+PushT also ``pose``. None of them is shown to the planner.
 """
 
 from __future__ import annotations
@@ -14,12 +16,18 @@ import numpy as np
 
 from dalewm.data.normalization import ActionNormalizer
 from dalewm.diagnostics.access import RealWorld
+from dalewm.envs.real_costs import PAPER
 
 
 @dataclass(frozen=True)
 class RealOutcome:
-    cost: np.ndarray              # (P, N) real costs
+    costs: dict[str, np.ndarray]  # real cost name -> (P, N) real costs, ``paper`` first
     final_task_state: np.ndarray  # (P, N, Dt) diagnostic state after the candidate's raw actions
+
+    @property
+    def cost(self) -> np.ndarray:
+        """The paper's real cost (P, N)."""
+        return self.costs[PAPER]
 
 
 class PendingOutcome:
@@ -31,8 +39,9 @@ class PendingOutcome:
     def result(self) -> RealOutcome:
         final = np.asarray(self._pending.result(), dtype=np.float64)
         p, n = self._shape
-        cost = self._real.task_cost(final, self._goal).reshape(p, n)
-        return RealOutcome(cost, self._real.task_state(final).reshape(p, n, -1))
+        costs = {name: np.asarray(self._real.real_cost(name, final, self._goal), dtype=np.float64).reshape(p, n)
+                 for name in self._real.real_costs}
+        return RealOutcome(costs, self._real.task_state(final).reshape(p, n, -1))
 
 
 def submit_outcomes(real: RealWorld, normalizer: ActionNormalizer, start_states: np.ndarray,

@@ -5,7 +5,9 @@
 (``workers.diagnostics``: the model server and simulation workers) alike. plan_real, margin and
 cost_range_ratio share one scored random population (the plan_real pairs); cem_stage and
 elite_geometry share one set of CEM runs (the cem_stage pairs); probes and disp_action_spearman share
-the encodings of the held-out frames. Each diagnostic returns one StageResult named after it.
+the encodings of the held-out frames. Each diagnostic returns one StageResult named after it;
+plan_real, cem_stage and margin return one per real cost of the task (``plan_real`` for the paper's,
+``plan_real.pose`` for PushT's pose cost: ``dalewm.diagnostics.real_cost``).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dalewm.data.dataset import Dataset, split_episodes
+from dalewm.data.episodes import select_start_goals
 from dalewm.data.normalization import ActionNormalizer, NormStats
 from dalewm.diagnostics.access import LocalModel, LocalRealWorld, ModelAccess, RealWorld
 from dalewm.diagnostics.cem_stage import cem_stage_result, run_cem_stage
@@ -27,6 +30,7 @@ from dalewm.diagnostics.margin import margin_result
 from dalewm.diagnostics.pairs import load_pairs
 from dalewm.diagnostics.plan_real import plan_real_result, score_population
 from dalewm.diagnostics.probes import probes_result, run_probes
+from dalewm.diagnostics.real_cost import parse_stage
 from dalewm.diagnostics.transitions import encode_rows, held_out_transitions
 from dalewm.envs import make
 from dalewm.errors import InputError
@@ -77,15 +81,38 @@ def _stage_progress(progress: Progress | None, stage: str, total: int):
     return lambda done: progress(stage, done, total)
 
 
+POPULATION_DIAGNOSTICS = ("plan_real", "margin", "cost_range_ratio")
+CEM_DIAGNOSTICS = ("cem_stage", "elite_geometry")
+
+
+def pair_sets(which: Sequence[str], cfg: DiagnosticsConfig) -> list[tuple[str, int]]:
+    """(selection purpose, pairs) of every pair set that ``which`` draws: one unit per trajectory each."""
+    out = []
+    if any(w in which for w in POPULATION_DIAGNOSTICS):
+        out.append(("plan_real", cfg.plan_real_pairs))
+    if any(w in which for w in CEM_DIAGNOSTICS):
+        out.append(("cem_stage", cfg.cem_pairs))
+    return out
+
+
+def check_pair_sets(which: Sequence[str], ds: Dataset, episodes: np.ndarray, cfg: DiagnosticsConfig) -> None:
+    """A ValueError saying how many trajectories exist and are needed when a pair set cannot be drawn."""
+    for purpose, n in pair_sets(which, cfg):
+        select_start_goals(ds, episodes, n, cfg.seed, purpose)
+
+
 def _population_diagnostics(which, model, real, subject, cfg, progress, out) -> None:
     """plan_real, margin and cost_range_ratio from one scored random population of the plan_real pairs."""
     pairs = load_pairs(subject.ds, subject.val_episodes, cfg.plan_real_pairs, cfg.seed, "plan_real")
     pop = score_population(model, real, subject.normalizer, pairs, cfg,
                            _stage_progress(progress, "plan_real", len(pairs)))
-    if "plan_real" in which:
-        out["plan_real"] = plan_real_result(pop, cfg)
-    if "margin" in which:
-        out["margin"] = margin_result(pop.latent_cost, pop.real_cost, pairs.as_array(), cfg.real_tie_tolerance)
+    for name in pop.real_costs:
+        if "plan_real" in which:
+            res = plan_real_result(pop, cfg, name)
+            out[res.stage] = res
+        if "margin" in which:
+            res = margin_result(pop.latent_cost, pop.real_costs[name], pairs.as_array(), cfg.real_tie_tolerance, name)
+            out[res.stage] = res
     if "cost_range_ratio" in which:
         out["cost_range_ratio"] = cost_range_result(pop.latent_cost, pairs.as_array())
 
@@ -96,7 +123,9 @@ def _cem_diagnostics(which, model, real, subject, cfg, progress, out) -> None:
     runs = run_cem_stage(model, real, subject.normalizer, pairs, cfg,
                          _stage_progress(progress, "cem_stage", len(pairs)))
     if "cem_stage" in which:
-        out["cem_stage"] = cem_stage_result(runs, cfg)
+        for name in runs.real_costs:
+            res = cem_stage_result(runs, cfg, name)
+            out[res.stage] = res
     if "elite_geometry" in which:
         latents = np.stack([p.elite_latents for p in runs.plans])
         out["elite_geometry"] = elite_geometry_result(latents, runs.elite_task_state, subject.norm.task_state_std,
@@ -132,7 +161,8 @@ def _encoding_diagnostics(which, model, subject, cfg, progress, out) -> None:
 
 def run_suite(which: Sequence[str], model: ModelAccess, real: RealWorld, subject: Subject,
               cfg: DiagnosticsConfig = DiagnosticsConfig(), progress: Progress | None = None) -> dict[str, StageResult]:
-    """Run the ``which`` diagnostics; returns {diagnostic name: StageResult} in canonical order."""
+    """Run the ``which`` diagnostics; returns {stage name: StageResult} in canonical order (a diagnostic's
+    real costs in the task's order, ``paper`` first, under ``stage_name(diagnostic, real cost)``)."""
     which = set(check_which(which))
     out: dict[str, StageResult] = {}
     if which & {"plan_real", "margin", "cost_range_ratio"}:
@@ -145,7 +175,12 @@ def run_suite(which: Sequence[str], model: ModelAccess, real: RealWorld, subject
              "config": cfg.to_dict(), "val_episodes": int(len(subject.val_episodes)), "code_version": code_version()}
     for result in out.values():
         result.attrs.update(attrs)
-    return {name: out[name] for name in DIAGNOSTICS if name in out}
+    costs = tuple(real.real_costs)
+
+    def order(stage: str) -> tuple[int, int]:
+        diagnostic, real_cost = parse_stage(stage)
+        return DIAGNOSTICS.index(diagnostic), costs.index(real_cost) if real_cost in costs else -1
+    return {name: out[name] for name in sorted(out, key=order)}
 
 
 def run_local(which: Sequence[str], model: WorldModel, task, subject: Subject,

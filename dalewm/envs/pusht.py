@@ -91,6 +91,27 @@ STEM_BOX = (0.0, (_S + _L * _S) / 2 - COG_OFFSET, _S / 2, (_L * _S - _S) / 2)
 BLOCK_RADIUS = max(math.hypot(x, y) for x, y in BAR + STEM)  # bounding circle about the CoG
 # For drawing, the stem reaches 5 units into the bar so that the union shows no seam.
 _STEM_DRAW = np.array([(x, y - 5.0 if y == STEM[0][1] else y) for x, y in STEM])
+
+
+def _t_moments() -> tuple[tuple[float, float], float]:
+    """The T's area centroid (body frame) and polar radius of gyration about that centroid.
+
+    The T is the union of two disjoint rectangles (bar and stem), each of uniform density, so both
+    moments are exact sums of rectangle moments.
+    """
+    area = sx = sy = sxx = 0.0
+    for cx, cy, hx, hy in (BAR_BOX, STEM_BOX):
+        a = 4.0 * hx * hy
+        area += a
+        sx += a * cx
+        sy += a * cy
+        sxx += a * (cx * cx + cy * cy + (hx * hx + hy * hy) / 3.0)  # E|p|^2 of the rectangle, times a
+    mx, my = sx / area, sy / area
+    return (mx, my), math.sqrt(sxx / area - mx * mx - my * my)
+
+
+T_CENTROID, T_GYRATION = _t_moments()
+"""Area centroid of the T in the CoG body frame, and its polar radius of gyration (world units)."""
 _BAR_DRAW = np.array(BAR)
 
 BACKGROUND = (255.0, 255.0, 255.0)   # white
@@ -285,6 +306,46 @@ except (ImportError, AttributeError):  # a pymunk without it: same numbers, slow
     simulate_step = simulate_step_reference
 
 
+def block_embedding(states: np.ndarray) -> np.ndarray:
+    """(N, 7) states -> (N, 4): the T's area centroid (x, y) and T_GYRATION * (cos, sin) of its angle.
+
+    For two poses, the L2 distance of their embeddings is exactly the RMS distance between
+    corresponding points of the T (uniform over its area): with x_p = c + R p, the mean of
+    |x_p - x'_p|^2 depends on the T only through its first and second area moments, and those are
+    the centroid term and 2 (1 - cos d_angle) T_GYRATION^2.
+    """
+    st = np.asarray(states, dtype=np.float64)
+    c, s = np.cos(st[:, 4]), np.sin(st[:, 4])
+    mx, my = T_CENTROID
+    # The body frame maps to the world by v @ [[c, s], [-s, c]] (as block_polygons draws it).
+    cx = st[:, 2] + mx * c - my * s
+    cy = st[:, 3] + mx * s + my * c
+    return np.stack([cx, cy, T_GYRATION * c, T_GYRATION * s], axis=1)
+
+
+def pose_latent(states: np.ndarray) -> np.ndarray:
+    """(N, 7) -> (N, 6): agent x, y and ``block_embedding``; ``pose_latent_distance`` of two of these
+    is the pose cost (the oracle planner's latent on PushT)."""
+    st = np.asarray(states, dtype=np.float64)
+    return np.concatenate([st[:, :2], block_embedding(st)], axis=1)
+
+
+def pose_latent_distance(a, b):
+    """The pose cost between pose latents (..., 6), numpy arrays or torch tensors alike."""
+    d = a - b
+    return ((d[..., :2] ** 2).sum(-1)) ** 0.5 + ((d[..., 2:] ** 2).sum(-1)) ** 0.5
+
+
+def pose_cost_batch(states: np.ndarray, goal_states: np.ndarray) -> np.ndarray:
+    """PushT's pose cost of every row, in pixels: ||agent - goal agent|| + RMS T-point distance.
+
+    Both terms are distances in the workspace's units, so rotation is weighed by the T's own
+    geometry (a quarter turn in place moves its points by 62 px RMS) and velocity,
+    which the success rule ignores, does not enter.
+    """
+    return pose_latent_distance(pose_latent(states), pose_latent(goal_states))
+
+
 class PushT:
     """The PushT task (see the module docstring for physics, state and conventions).
 
@@ -391,6 +452,20 @@ class PushT:
         s = check_state(self.name, state, self.state_dim)
         g = check_state(self.name, goal_state, self.state_dim)
         return float(np.linalg.norm(s - g))
+
+    real_costs = ("paper", "pose")
+    """The real costs the diagnostics measure against: the paper's 7-D L2 and the pose cost."""
+
+    def pose_cost(self, state: np.ndarray, goal_state: np.ndarray) -> float:
+        """Agent-position distance plus the RMS distance between corresponding points of the T at the
+        two block poses (pixels; see ``pose_cost_batch``)."""
+        s = check_state(self.name, state, self.state_dim)
+        g = check_state(self.name, goal_state, self.state_dim)
+        return float(pose_cost_batch(s[None], g[None])[0])
+
+    def pose_cost_batch(self, states: np.ndarray, goal_states: np.ndarray) -> np.ndarray:
+        return pose_cost_batch(check_states(self.name, states, self.state_dim),
+                               check_states(self.name, goal_states, self.state_dim))
 
     def block_at_goal(self, state: np.ndarray, goal_pose: tuple = GOAL_POSE) -> bool:
         """The block part of the success rule against a block pose (x, y, angle): position error

@@ -37,6 +37,7 @@ class ModelConfig:
     weight_decay: float
     warmup_fraction: float    # linear warm-up over this fraction of the schedule, then cosine to 0
     grad_clip: float
+    pos_init: str = "trunc_normal"  # ViT position-embedding start: trunc_normal (LeWM) | sincos (dalewm.model.vit)
 
     def __post_init__(self):
         if self.resolution % self.patch_size:
@@ -66,19 +67,21 @@ PRESETS: dict[str, ModelConfig] = {
         lr=5e-5, batch_size=128, weight_decay=1e-3, warmup_fraction=0.01, grad_clip=1.0,
     ),
     # CPU experiments at 64 px: the ViT 96 x 4 of SPEC section 6 (lr 1e-3, batch 64) with a predictor
-    # and projectors scaled down by the same factor, so that the encoder stays the dominant cost.
+    # and projectors scaled down by the same factor, so that the encoder stays the dominant cost. The
+    # position embedding starts as a 2-D sine-cosine table: with LeWM's std-0.02 start, a CPU-length
+    # LeWM encoded where the agent sits inside its patch, not where it is (dalewm/model/vit.py).
     "small": ModelConfig(
         resolution=64, patch_size=8, vit_width=96, vit_depth=4, vit_heads=3, vit_mlp_ratio=4,
         latent_dim=96, projector_hidden=512, predictor_depth=3, predictor_heads=4, predictor_head_dim=32,
         predictor_mlp=384, predictor_dropout=0.1, history=3, action_hidden=384, head_hidden=256,
-        lr=1e-3, batch_size=64, weight_decay=1e-3, warmup_fraction=0.02, grad_clip=1.0,
+        lr=1e-3, batch_size=64, weight_decay=1e-3, warmup_fraction=0.02, grad_clip=1.0, pos_init="sincos",
     ),
     # Tests at 32 px: seconds per epoch on a tiny dataset.
     "tiny": ModelConfig(
         resolution=32, patch_size=8, vit_width=32, vit_depth=2, vit_heads=2, vit_mlp_ratio=2,
         latent_dim=32, projector_hidden=64, predictor_depth=2, predictor_heads=2, predictor_head_dim=16,
         predictor_mlp=64, predictor_dropout=0.1, history=3, action_hidden=64, head_hidden=32,
-        lr=2e-3, batch_size=32, weight_decay=1e-3, warmup_fraction=0.05, grad_clip=1.0,
+        lr=2e-3, batch_size=32, weight_decay=1e-3, warmup_fraction=0.05, grad_clip=1.0, pos_init="sincos",
     ),
 }
 

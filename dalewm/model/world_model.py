@@ -44,7 +44,7 @@ class LeWorldModel(nn.Module):
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(stream_seed(seed, "backbone"))
             self.encoder = ViTEncoder(cfg.resolution, cfg.patch_size, cfg.vit_width, cfg.vit_depth, cfg.vit_heads,
-                                      cfg.vit_mlp_ratio)
+                                      cfg.vit_mlp_ratio, cfg.pos_init)
             self.projector = Projector(cfg.vit_width, cfg.projector_hidden, d)
             self.action_encoder = ActionEncoder(self.block_dim, cfg.action_hidden, d)
             self.predictor = Predictor(d, cfg.predictor_depth, cfg.predictor_heads, cfg.predictor_head_dim,

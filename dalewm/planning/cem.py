@@ -9,6 +9,12 @@ mean 0 and std ``var_scale``. As in stable-worldmodel's CEMSolver (the solver Le
 used), the first candidate of every iteration is the current mean itself and std is the unbiased
 standard deviation of the elites. The plan is the final mean.
 
+Executable candidates: with ``project`` (``dalewm.planning.projection.projector``) every sampled
+candidate is projected onto the action box before it is scored, and the proposal is refit on the
+projected elites; snapshots and elites hold projected candidates and the plan is the projected final
+mean. So the cost only ever sees actions that can be executed exactly as scored. Without ``project``
+the solver is the plain CEM (any cost at all).
+
 Batch invariance: every request draws its noise from its own ``torch.Generator`` seeded with its
 seed (on the CPU, in float32, whatever the device), elites are chosen by a stable sort (ties go to
 the lower candidate index) and every step is row-wise, so a request's plan depends only on its
@@ -88,11 +94,13 @@ def _noise(generators: list[torch.Generator], shape: tuple[int, ...], device: to
 
 
 def cem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: CEMConfig, *,
-        snapshot_iters: Sequence[int] = (), device: torch.device | str = "cpu") -> CEMResult:
+        snapshot_iters: Sequence[int] = (), device: torch.device | str = "cpu",
+        project: Callable[[torch.Tensor], torch.Tensor] | None = None) -> CEMResult:
     """Minimise ``cost`` for ``len(seeds)`` requests at once; request r samples from ``seeds[r]``.
 
     NaN costs rank last (as +inf). Snapshots hold copies of the population of the asked iterations
-    (0-based; the cheapest candidates of the last one are the returned elites).
+    (0-based; the cheapest candidates of the last one are the returned elites). ``project`` maps the
+    candidates (R, S, H, block_dim) onto the executable set before they are scored (module doc).
     """
     if len(seeds) == 0:
         raise ValueError("cem needs at least one request")
@@ -108,6 +116,8 @@ def cem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: CEMConfig, *,
         candidates = mean[:, None] + std[:, None] * _noise(generators, (s, h, block_dim), device)
         if cfg.keep_mean:
             candidates[:, 0] = mean
+        if project is not None:
+            candidates = project(candidates)
         costs = cost(candidates)
         if tuple(costs.shape) != (r, s):
             raise ValueError(f"cost returned shape {tuple(costs.shape)}, expected {(r, s)}")
@@ -119,4 +129,6 @@ def cem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: CEMConfig, *,
         elite_costs = torch.take_along_dim(costs, order, dim=1)
         mean = elites.mean(dim=1)
         std = elites.std(dim=1)
+    if project is not None:
+        mean = project(mean[:, None])[:, 0]
     return CEMResult(plan=mean, elites=elites, elite_costs=elite_costs, snapshots=snapshots)

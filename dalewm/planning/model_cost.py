@@ -57,7 +57,7 @@ def goal_cost(model: WorldModel, context: torch.Tensor, goal: torch.Tensor,
 
     def cost(candidates: torch.Tensor) -> torch.Tensor:
         candidates = candidates.to(model.device)
-        parts = [latent_goal_cost(model.rollout(context[g], candidates[g]), goal[g])
+        parts = [latent_goal_cost(model.rollout(context[g], candidates[g]), goal[g], model)
                  for g in _groups(candidates.shape[0], per_call)]
         return torch.cat(parts)
 

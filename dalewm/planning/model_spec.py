@@ -2,8 +2,9 @@
 
 ``{'kind': 'checkpoint', 'path': str}``: a trained LeWM / DA-LeWM checkpoint
 (``dalewm.model.checkpoint.load_checkpoint(path).world_model(device)``).
-``{'kind': 'oracle', 'task': str, 'dataset': str, 'split_seed': int = 0}``: the simulator as a world
-model, with the action statistics of the dataset's training split (``OracleWorldModel``).
+``{'kind': 'oracle', 'task': str, 'dataset': str, 'split_seed': int = 0, 'cost': str | None = None}``:
+the simulator as a world model, with the action statistics of the dataset's training split, planning
+on the real cost ``cost`` (None: the task's ``ORACLE_COST``; ``OracleWorldModel``).
 ``{'kind': 'instance', 'model': WorldModel, 'task': str, 'norm': NormStats}``: an already built
 model object (tests and benchmarks; it is pickled to wherever it is loaded and keeps its device).
 
@@ -57,8 +58,9 @@ def _checkpoint_info(ckpt) -> ModelInfo:
 
 def _oracle_info(spec: dict, where: str):
     from dalewm.data.dataset import open_dataset, split_episodes
-    from dalewm.envs import TASK_NAMES, task_class
+    from dalewm.envs import TASK_NAMES
     from dalewm.planning.actions import FRAMESKIP
+    from dalewm.planning.oracle import oracle_latent_dim
 
     if spec["task"] not in TASK_NAMES:
         raise InputError(where, "task", f"unknown task {spec['task']!r}; known: {', '.join(TASK_NAMES)}")
@@ -67,7 +69,7 @@ def _oracle_info(spec: dict, where: str):
         raise InputError(str(spec["dataset"]), "task", f"is a {ds.task} dataset, the oracle spec says {spec['task']}")
     split = split_episodes(ds.num_episodes, seed=int(spec.get("split_seed", 0)))
     info = ModelInfo(kind="oracle", name="oracle", task=ds.task, resolution=None, norm=ds.norm_stats(split.train),
-                     latent_dim=int(task_class(ds.task).task_state_dim), block_dim=FRAMESKIP * ds.raw_action_dim,
+                     latent_dim=oracle_latent_dim(ds.task, spec.get("cost")), block_dim=FRAMESKIP * ds.raw_action_dim,
                      dataset_fingerprint=str(ds.attrs.get("fingerprint")))
     return ds, info
 
@@ -103,5 +105,9 @@ def load_world_model(spec: dict, device="cpu", where: str = "model") -> tuple[Wo
         from dalewm.planning.oracle import OracleWorldModel
 
         ds, info = _oracle_info(spec, where)
-        return OracleWorldModel(info.task, ds.resolution, info.norm), info
+        try:
+            model = OracleWorldModel(info.task, ds.resolution, info.norm, cost=spec.get("cost"))
+        except ValueError as exc:
+            raise InputError(where, "cost", str(exc)) from exc
+        return model, info
     return spec["model"], _instance_info(spec)  # used as built, on its own device

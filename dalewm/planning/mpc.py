@@ -3,8 +3,9 @@
 An episode starts from a held-out dataset row's full simulator state; its goal is the row start + 24
 of the same trajectory (goal image = ``task.render_state(goal_state)``, which equals the stored
 frame since rendering is deterministic). Within a budget of 50 raw steps the controller plans 5
-blocks, executes the first ``receding_horizon`` blocks (25 raw actions, decoded and clipped by the
-model's ActionNormalizer) and replans. Success means ``task.success(state, goal_state)`` held after
+blocks, executes the first ``receding_horizon`` blocks (25 raw actions, decoded by the model's
+ActionNormalizer, which every plan request carries: the planner scores only candidates projected
+onto the action box, so the plan decodes to the executed actions without clipping) and replans. Success means ``task.success(state, goal_state)`` held after
 some executed raw step; the episode stops there (steps_to_success counts raw steps, 1-based).
 
 ``run_episodes`` steps many episodes in lock-step: all active episodes send their plan requests in
@@ -109,7 +110,7 @@ def run_episodes(task, episodes: Sequence[EpisodeSpec], normalizer: ActionNormal
         for i in active:
             task.set_state(states[i])
             start = Observations(task.render()[None], states[i][None].copy())
-            requests.append(PlanRequest(start=start, goal=goal_obs[i], cem=cem,
+            requests.append(PlanRequest(start=start, goal=goal_obs[i], cem=cem, normalizer=normalizer,
                                         seed=plan_seed(episodes[i].eval_seed, episodes[i].episode, plans[i])))
         answers = planner(requests)
         if len(answers) != len(requests):

@@ -1,13 +1,21 @@
 """The oracle world model: the simulator itself, with the task's diagnostic state as its latent.
 
-Its latent is ``task.task_state`` of the full simulator state carried in ``Observations.state`` (the
-pixels are ignored), its context is the full simulator state, and its rollout runs the simulator
-(``dalewm.envs.rollout_batch`` on a private task instance) on the raw actions that the candidate
-blocks decode to, returning the task state after each block of ``frameskip`` raw steps. Its latent
-cost is therefore the squared L2 distance of task states, i.e. the squared real cost wherever the
-task's real cost is the plain L2 of task states (PushT, TwoRoom, Cube; Reacher's real cost wraps the
-shoulder angle, the latent difference does not): it ranks candidates as the real cost does, so
-planning quality with it depends only on the planner. Everything is float64 and exact.
+Its context is the full simulator state carried in ``Observations.state`` (the pixels are ignored)
+and its rollout runs the simulator (``dalewm.envs.rollout_batch`` on a private task instance) on the
+raw actions that the candidate blocks decode to, returning the latent after each block of
+``frameskip`` raw steps. Its latent cost is the square of one of the task's real costs (``cost``):
+
+* ``paper``: the latent is ``task.task_state`` and the cost its squared L2, the squared paper real
+  cost wherever that is the plain L2 of task states (PushT, TwoRoom, Cube; Reacher's real cost wraps
+  the shoulder angle, the latent difference does not).
+* ``pose`` (PushT, its default): the latent is ``pusht.pose_latent`` (agent position and the T's
+  pose embedding) and the cost the squared pose cost. The paper's 7-D cost cannot see the block's
+  angle (0.001% of it on random candidates), so an oracle planning on it fails with the block at the
+  goal position and the angle off.
+
+It ranks candidates exactly as that real cost does; whether it solves the evaluation episodes is then
+a property of the planner, the cost and the episodes, which is why every evaluation runs it as a
+reference. Everything is float64 and exact.
 """
 
 from __future__ import annotations
@@ -18,7 +26,23 @@ import torch
 from dalewm.data.normalization import NormStats
 from dalewm.envs import make, rollout_batch, task_states
 from dalewm.planning.actions import FRAMESKIP, task_normalizer
+from dalewm.envs.real_costs import PAPER, POSE, check_real_cost
 from dalewm.planning.protocol import Observations
+
+ORACLE_COST = {"pusht": POSE}
+"""The real cost each task's oracle plans on when none is named (``paper`` for tasks not listed)."""
+
+
+def oracle_cost(task_name: str, cost: str | None = None) -> str:
+    """The real cost an oracle of ``task_name`` plans on: ``cost``, or the task's default."""
+    return cost or ORACLE_COST.get(task_name, PAPER)
+
+
+def oracle_latent_dim(task_name: str, cost: str | None = None) -> int:
+    """The latent width of the oracle of ``task_name`` planning on ``cost`` (without building it)."""
+    from dalewm.envs import task_class
+
+    return 6 if oracle_cost(task_name, cost) == POSE else int(task_class(task_name).task_state_dim)
 
 
 class OracleWorldModel:
@@ -26,24 +50,44 @@ class OracleWorldModel:
 
     batch_invariant = True  # every candidate is simulated on its own: batching changes no bit
 
-    def __init__(self, task_name: str, resolution: int, norm: NormStats, frameskip: int = FRAMESKIP):
+    def __init__(self, task_name: str, resolution: int, norm: NormStats, frameskip: int = FRAMESKIP,
+                 cost: str | None = None):
         self.task = make(task_name, resolution=int(resolution))
         self.task_name = task_name
+        self.cost = check_real_cost(self.task, oracle_cost(task_name, cost))
+        if self.cost not in (PAPER, POSE):
+            raise ValueError(f"{task_name} oracle: no latent for real cost {self.cost!r}")
         self.resolution = int(resolution)
         self.norm = norm
         self.normalizer = task_normalizer(self.task, norm, frameskip)
         self.frameskip = int(frameskip)
-        self.latent_dim = int(self.task.task_state_dim)
+        self.latent_dim = oracle_latent_dim(task_name, self.cost)
         self.block_dim = self.normalizer.block_dim
         self.device = torch.device("cpu")
 
     @classmethod
-    def for_dataset(cls, ds, split_seed: int = 0) -> "OracleWorldModel":
+    def for_dataset(cls, ds, split_seed: int = 0, cost: str | None = None) -> "OracleWorldModel":
         """The oracle for a dataset's task, with the action statistics of its training split."""
         from dalewm.data.dataset import split_episodes
 
         split = split_episodes(ds.num_episodes, seed=split_seed)
-        return cls(ds.task, ds.resolution, ds.norm_stats(split.train))
+        return cls(ds.task, ds.resolution, ds.norm_stats(split.train), cost=cost)
+
+    def _latent(self, states: np.ndarray) -> np.ndarray:
+        if self.cost == POSE:
+            from dalewm.envs.pusht import pose_latent
+
+            return pose_latent(states)
+        return task_states(self.task, states)
+
+    @property
+    def latent_cost(self):
+        """None for the paper cost (the protocol's squared L2); the squared pose cost for ``pose``."""
+        if self.cost == PAPER:
+            return None
+        from dalewm.envs.pusht import pose_latent_distance
+
+        return lambda final, goal: pose_latent_distance(final, goal) ** 2
 
     def _check(self, obs: Observations) -> np.ndarray:
         if obs.state.shape[1] != self.task.state_dim:
@@ -52,8 +96,8 @@ class OracleWorldModel:
         return np.asarray(obs.state, dtype=np.float64)
 
     def encode(self, obs: Observations) -> torch.Tensor:
-        """The task states of the observations' simulator states, (B, task_state_dim) float64."""
-        return torch.from_numpy(task_states(self.task, self._check(obs)))
+        """The latents of the observations' simulator states, (B, latent_dim) float64."""
+        return torch.from_numpy(self._latent(self._check(obs)))
 
     def context(self, obs: Observations) -> torch.Tensor:
         """The full simulator states, (R, state_dim) float64."""
@@ -71,7 +115,7 @@ class OracleWorldModel:
         raw = self.normalizer.to_raw(blocks).reshape(r * s, h * self.frameskip, self.task.action_dim)
         traj = rollout_batch(self.task, np.repeat(states, s, axis=0), raw)
         ends = traj[:, self.frameskip - 1::self.frameskip].reshape(r * s * h, self.task.state_dim)
-        return torch.from_numpy(task_states(self.task, ends).reshape(r, s, h, self.latent_dim))
+        return torch.from_numpy(self._latent(ends).reshape(r, s, h, self.latent_dim))
 
     def close(self) -> None:
         self.task.close()

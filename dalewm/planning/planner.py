@@ -2,6 +2,8 @@
 
 ``plan_requests`` is the one code path behind every plan: the model server calls it on the batches
 it gathers, and ``LocalPlanner`` calls it in-process (tests, the local MPC runner, benchmarks).
+Each request's candidates are projected onto its action box (the request's normalizer) before the
+model scores them, so snapshots, elites, elite latents and the plan all belong to executable actions.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from dalewm.planning.model_cost import (
     final_latents,
     goal_cost,
 )
+from dalewm.planning.projection import projector
 from dalewm.planning.protocol import Observations, WorldModel
 from dalewm.planning.requests import PlanRequest, PlanResult
 
@@ -35,6 +38,9 @@ def plan_requests(model: WorldModel, requests: Sequence[PlanRequest], *,
     cfg: CEMConfig = requests[0].cem
     if any(req.cem != cfg for req in requests):
         raise ValueError("plan_requests: requests in one batch must share one CEM configuration")
+    bad = [req.normalizer.block_dim for req in requests if req.normalizer.block_dim != model.block_dim]
+    if bad:
+        raise ValueError(f"plan_requests: a request decodes {bad[0]}-D action blocks, the model takes {model.block_dim}")
     per_call = default_requests_per_call(model) if requests_per_call == "auto" else requests_per_call
     iters = check_snapshot_iters(sorted({i for req in requests for i in req.snapshot_iters}), cfg)
     with torch.inference_mode():
@@ -42,8 +48,9 @@ def plan_requests(model: WorldModel, requests: Sequence[PlanRequest], *,
         goals = Observations.concat([req.goal for req in requests])
         context = context_grouped(model, starts, per_call)
         goal = encode_grouped(model, goals, per_call)
+        project = projector([req.normalizer for req in requests], model.device)
         out = cem(goal_cost(model, context, goal, per_call), [req.seed for req in requests], model.block_dim, cfg,
-                  snapshot_iters=iters, device=model.device)
+                  snapshot_iters=iters, device=model.device, project=project)
         elite_latents = final_latents(model, context, out.elites, per_call)
         plan = out.plan.cpu().numpy()
         elites = out.elites.cpu().numpy()

@@ -54,6 +54,13 @@ class WorldModel(Protocol):
         """Predicted latents after each block: actions (R, S, H, block_dim) -> (R, S, H, latent_dim)."""
 
 
-def latent_goal_cost(predicted: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-    """The planning cost: squared L2 between the last predicted latent (R, S, H, D) and the goal (R, D)."""
-    return ((predicted[:, :, -1, :] - goal[:, None, :]) ** 2).sum(-1)
+def latent_goal_cost(predicted: torch.Tensor, goal: torch.Tensor, model=None) -> torch.Tensor:
+    """The planning cost of the last predicted latent (R, S, H, D) against the goal (R, D): squared L2,
+    unless ``model`` defines its own ``latent_cost(final (R, S, D), goal (R, 1, D)) -> (R, S)`` (the
+    oracle on PushT, whose latent cost is the squared pose cost). Either way it is a squared distance,
+    so the margin diagnostic's sqrt of it is the model's distance."""
+    final = predicted[:, :, -1, :]
+    custom = getattr(model, "latent_cost", None)
+    if custom is not None:
+        return custom(final, goal[:, None, :])
+    return ((final - goal[:, None, :]) ** 2).sum(-1)

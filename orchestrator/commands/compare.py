@@ -1,4 +1,9 @@
-"""``orchestrator compare --baseline V``: paired statistics of every variant against the baseline."""
+"""``orchestrator compare --baseline V``: paired statistics of every variant against the baseline.
+
+With two or more training seeds the primary test is across seeds (per-seed means paired by seed, cluster
+bootstrap CI over training seed and trajectory); with one it is per unit and says that it covers
+evaluation variation only. Holm's correction runs across the whole printed table.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +11,8 @@ from orchestrator.commands.sweep import DEFAULT_STORE
 
 
 def register(sub) -> None:
-    p = sub.add_parser("compare", help="paired tests of every variant against a baseline variant")
+    p = sub.add_parser("compare", help="paired tests of every variant against a baseline variant "
+                                       "(across training seeds when there are several; Holm across the table)")
     p.add_argument("--store", default=DEFAULT_STORE)
     p.add_argument("--baseline", required=True)
     p.add_argument("--metric", default=None)

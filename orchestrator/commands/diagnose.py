@@ -2,6 +2,8 @@
 
 Runs through Ray (a model server and ``--workers`` simulation workers) or, with ``--in-process``,
 without Ray. Every input is checked before Ray starts: bad input is one line and exit code 2.
+plan_real, cem_stage and margin are reported once per real cost of the task (``paper``; on PushT also
+``pose``), each entry naming its diagnostic and real cost.
 """
 
 from __future__ import annotations
@@ -69,7 +71,7 @@ def validate(args):
     """(which, model spec, dataset, config), or an InputError; nothing is started."""
     from dalewm.data.dataset import open_dataset
     from dalewm.data.episodes import GOAL_OFFSET
-    from dalewm.diagnostics.runner import PROBE_GOAL_OFFSET, check_which, subject_for
+    from dalewm.diagnostics.runner import PROBE_GOAL_OFFSET, check_pair_sets, check_which, subject_for
     from dalewm.envs import TASK_NAMES, make
     from dalewm.planning.model_spec import load_world_model
 
@@ -101,6 +103,10 @@ def validate(args):
     lengths = ds.episode_length[subject.val_episodes]
     if not (lengths > GOAL_OFFSET).any():
         raise InputError(args.dataset, "episodes", f"no held-out episode is longer than the goal offset {GOAL_OFFSET}")
+    try:
+        check_pair_sets(which, ds, subject.val_episodes, cfg)
+    except ValueError as exc:
+        raise InputError(args.dataset, "episodes", str(exc)) from exc
     if "probes" in which and (lengths > PROBE_GOAL_OFFSET).sum() < 2:
         raise InputError(args.dataset, "episodes", "the probes need at least 2 held-out episodes longer than "
                                                    f"{PROBE_GOAL_OFFSET} steps (leave probes out of --which)")
@@ -142,10 +148,15 @@ def _clean(x):
 
 
 def as_json(results: dict) -> dict:
-    """Per diagnostic: metrics (value, n), the pair summaries and counts, and the pairs measured."""
+    """Per stage (``plan_real``, ``plan_real.pose``, ...): its diagnostic and real cost (None for a diagnostic
+    without one), metrics (value, n), the pair summaries and counts, and the pairs measured."""
+    from dalewm.diagnostics.real_cost import parse_stage
+
     out = {}
     for name, res in results.items():
-        entry = {"metrics": {m: {"value": v.value, "n": v.n} for m, v in res.metrics.items()}}
+        diagnostic, real_cost = parse_stage(name)
+        entry = {"diagnostic": diagnostic, "real_cost": real_cost,
+                 "metrics": {m: {"value": v.value, "n": v.n} for m, v in res.metrics.items()}}
         for key in ("summary", "bound_holds", "bound_checked", "undefined"):
             if key in res.attrs:
                 entry[key] = res.attrs[key]
@@ -156,25 +167,31 @@ def as_json(results: dict) -> dict:
 
 
 def _note(res, metric: str) -> str:
+    from dalewm.diagnostics.real_cost import parse_stage
+
+    diagnostic = parse_stage(res.stage)[0]
     summary = res.attrs.get("summary")
-    if summary and res.stage == "cem_stage":
+    if summary and diagnostic == "cem_stage":
         summary = summary.get(metric.rsplit("_", 1)[-1])
     if summary:
         return (f"defined {summary['defined']}, undefined {summary['undefined']}, positive {summary['positive']}, "
                 f"low support (<{summary['low_support_below']} distinct real costs) {summary['low_support']}")
-    if res.stage == "margin" and metric == "margin_p":
+    if diagnostic == "margin" and metric == "margin_p":
         return f"tau_a >= q(2p - 1) holds on {res.attrs['bound_holds']}/{res.attrs['bound_checked']} pairs"
     return ""
 
 
 def table(results: dict) -> str:
-    rows = [("diagnostic", "metric", "value", "n", "")]
+    from dalewm.diagnostics.real_cost import parse_stage
+
+    rows = [("diagnostic", "real_cost", "metric", "value", "n", "")]
     for name, res in results.items():
+        diagnostic, real_cost = parse_stage(name)
         for metric, m in res.metrics.items():
             value = f"{m.value:+.4f}" if math.isfinite(m.value) else "undefined"
-            rows.append((name, metric, value, str(m.n), _note(res, metric)))
-    widths = [max(len(r[i]) for r in rows) for i in range(4)]
-    return "\n".join(("  ".join(c.ljust(w) for c, w in zip(r[:4], widths)) + "  " + r[4]).rstrip() for r in rows)
+            rows.append((diagnostic, real_cost or "-", metric, value, str(m.n), _note(res, metric)))
+    widths = [max(len(r[i]) for r in rows) for i in range(5)]
+    return "\n".join(("  ".join(c.ljust(w) for c, w in zip(r[:5], widths)) + "  " + r[5]).rstrip() for r in rows)
 
 
 def run(args) -> int:

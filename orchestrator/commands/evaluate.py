@@ -1,5 +1,9 @@
 """``orchestrator evaluate``: online MPC success of one model on a dataset's held-out episodes.
 
+``--model oracle|greedy|random`` evaluates a reference instead of a checkpoint on the same episodes:
+the simulator as world model under the same CEM, or a model-free controller
+(``dalewm.planning.references``; no model server, the CEM options do not apply).
+
 Prints the success rate per evaluation seed and the mean and std over seeds (percent; std with
 ddof 1 over seeds), with a progress bar over episodes on stderr. Every input is checked before Ray
 starts: a bad one is one line and exit code 2.
@@ -12,13 +16,18 @@ import sys
 from pathlib import Path
 
 from dalewm.errors import InputError
+from dalewm.planning.references import CONTROLLERS, REFERENCES
 
 
 def register(sub) -> None:
-    p = sub.add_parser("evaluate", help="online MPC evaluation of a checkpoint (or the oracle)")
+    p = sub.add_parser("evaluate", help="online MPC evaluation of a checkpoint (or a reference)")
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--checkpoint", help="a trained model checkpoint")
-    which.add_argument("--model", choices=["oracle"], help="'oracle': plan with the simulator itself")
+    which.add_argument("--model", choices=list(REFERENCES),
+                       help="a reference: 'oracle' plans with the simulator itself; 'greedy' steps straight at "
+                            "the goal, 'random' takes uniform actions (model-free)")
+    p.add_argument("--oracle-cost", choices=["paper", "pose"], default=None,
+                   help="the real cost the oracle plans on (default: the task's; pose on PushT, paper elsewhere)")
     p.add_argument("--task", required=True)
     p.add_argument("--dataset", required=True, help="the dataset whose held-out split gives the episodes")
     p.add_argument("--episodes", type=int, default=50, help="episodes per evaluation seed (default 50)")
@@ -28,6 +37,7 @@ def register(sub) -> None:
     p.add_argument("--iterations", type=int, default=30, help="CEM iterations (default 30)")
     p.add_argument("--elites", type=int, default=30, help="CEM elites (default 30, at most --samples)")
     p.add_argument("--split-seed", type=int, default=0, help="seed of the train/val split (default 0)")
+    p.add_argument("--budget", type=int, default=None, help="raw steps per episode (default: the protocol's 50)")
     p.add_argument("--format", choices=["table", "json"], default="table")
     p.set_defaults(run=run)
 
@@ -35,7 +45,6 @@ def register(sub) -> None:
 def validate(args):
     """(model spec, CEMConfig) for valid arguments; InputError for the first bad one."""
     from dalewm.data.dataset import open_dataset, split_episodes
-    from dalewm.data.episodes import select_start_goals
     from dalewm.envs import TASK_NAMES
     from dalewm.planning.cem import CEMConfig
     from dalewm.planning.model_spec import model_info
@@ -43,8 +52,8 @@ def validate(args):
 
     if args.task not in TASK_NAMES:
         raise InputError("--task", args.task, f"unknown task; known: {', '.join(TASK_NAMES)}")
-    for name in ("episodes", "workers", "samples", "iterations"):
-        if getattr(args, name) < 1:
+    for name in ("episodes", "workers", "samples", "iterations", "budget"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
             raise InputError(f"--{name}", str(getattr(args, name)), "must be at least 1")
     if len(set(args.eval_seeds)) != len(args.eval_seeds):
         raise InputError("--eval-seeds", " ".join(map(str, args.eval_seeds)), "repeats a seed")
@@ -55,6 +64,11 @@ def validate(args):
     ds = open_dataset(args.dataset)
     if ds.task != args.task:
         raise InputError("--dataset", args.dataset, f"is a {ds.task} dataset, not {args.task}")
+    if args.model in CONTROLLERS:
+        if getattr(args, "oracle_cost", None) is not None:
+            raise InputError("--oracle-cost", args.oracle_cost, "applies to --model oracle only")
+        _check_episodes(args, ds, split_episodes(ds.num_episodes, seed=args.split_seed))
+        return {"kind": "reference", "name": args.model}, cem
     if args.checkpoint is not None:
         if not Path(args.checkpoint).is_file():
             raise InputError("--checkpoint", args.checkpoint, "no such file")
@@ -64,43 +78,73 @@ def validate(args):
         spec = {"kind": "oracle", "task": args.task, "dataset": str(Path(args.dataset).resolve()),
                 "split_seed": args.split_seed}
         where = "--model"
+    if getattr(args, "oracle_cost", None) is not None:
+        from dalewm.envs import task_class
+        from dalewm.envs.real_costs import real_cost_names
+
+        if args.checkpoint is not None:
+            raise InputError("--oracle-cost", args.oracle_cost, "applies to --model oracle only")
+        names = real_cost_names(task_class(args.task))
+        if args.oracle_cost not in names:
+            raise InputError("--oracle-cost", args.oracle_cost, f"{args.task} has the real costs {', '.join(names)}")
+        spec["cost"] = args.oracle_cost
     info = model_info(spec, where)
     if info.task != args.task:
         raise InputError(where, args.checkpoint or args.model, f"is a {info.task} model, not {args.task}")
     split = split_episodes(ds.num_episodes, seed=args.split_seed)
     check_compatible(info, ds, split, where)
-    try:
-        select_start_goals(ds, split.val, 1, 0, "evaluate")
+    _check_episodes(args, ds, split)
+    return spec, cem
+
+
+def _check_episodes(args, ds, split) -> None:
+    """An InputError unless the held-out split supplies every seed's episodes."""
+    from dalewm.data.episodes import select_start_goals
+
+    try:  # every seed's episodes, from distinct held-out trajectories (disjoint across seeds)
+        for seed in args.eval_seeds:
+            select_start_goals(ds, split.val, args.episodes, seed, "evaluate")
     except ValueError as exc:
         raise InputError("--dataset", args.dataset, str(exc)) from exc
-    return spec, cem
 
 
 def run(args) -> int:
     import torch
     from tqdm import tqdm
 
-    from workers.evaluation import evaluate
+    from workers.evaluation import evaluate, evaluate_reference
     from workers.runtime import init_ray
 
+    from dalewm.planning.mpc import BUDGET
+
     spec, cem = validate(args)
+    budget = BUDGET if args.budget is None else args.budget
     init_ray(num_cpus=args.workers)
     total = args.episodes * len(args.eval_seeds)
     with tqdm(total=total, desc=f"evaluate {args.task}", unit="ep", file=sys.stderr) as bar:
-        result = evaluate(spec, args.dataset, args.eval_seeds, args.episodes, args.workers, cem,
-                          progress=lambda done, _total: bar.update(done - bar.n), split_seed=args.split_seed,
-                          server_gpus=1.0 if torch.cuda.is_available() else 0.0)
+        def progress(done, _total):
+            bar.update(done - bar.n)
+
+        if spec["kind"] == "reference":
+            result = evaluate_reference(spec["name"], args.dataset, args.eval_seeds, args.episodes, args.workers,
+                                        progress=progress, split_seed=args.split_seed, budget=budget)
+        else:
+            result = evaluate(spec, args.dataset, args.eval_seeds, args.episodes, args.workers, cem,
+                              progress=progress, split_seed=args.split_seed, budget=budget,
+                              server_gpus=1.0 if torch.cuda.is_available() else 0.0)
     attrs, metric = result.attrs, result.metrics["online_success"]
     per_seed = dict(zip(attrs["eval_seeds"], attrs["online_success_per_seed"]))
     model = args.checkpoint or args.model
     if args.format == "json":
-        print(json.dumps({"model": model, "task": args.task, "episodes_per_seed": args.episodes,
+        print(json.dumps({"model": model, "task": args.task, "episodes_per_seed": args.episodes, "budget": budget,
                           "online_success_per_seed": {str(k): v for k, v in per_seed.items()},
                           "online_success_mean": metric.value, "online_success_std": attrs["online_success_std"],
                           "n": metric.n, "unit": "percent"}))
         return 0
-    print(f"online success of {model} on {args.task} ({args.episodes} episodes per seed, CEM "
-          f"{cem.samples} x {cem.iterations}, top {cem.elites})")
+    how = ("model-free reference" if spec["kind"] == "reference"
+           else f"CEM {cem.samples} x {cem.iterations}, top {cem.elites}")
+    print(f"online success of {model} on {args.task} ({args.episodes} episodes per seed, budget {budget}, "
+          f"{how})")
     print(f"{'eval_seed':>9}  {'success %':>9}")
     for seed, value in per_seed.items():
         print(f"{seed:>9}  {value:>9.1f}")

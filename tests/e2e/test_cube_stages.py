@@ -18,7 +18,9 @@ from dalewm.train import TrainConfig, fit
 
 @pytest.fixture(scope="module")
 def cube_dataset(tmp_path_factory):
-    cfg = CollectConfig(task="cube", policy="expert", episodes=6, resolution=32, seed=0, max_steps=45)
+    # 30 episodes: 3 held-out trajectories, 2 of them longer than 24 steps: one per diagnostic pair or
+    # evaluation episode (units never share a trajectory)
+    cfg = CollectConfig(task="cube", policy="expert", episodes=30, resolution=32, seed=0, max_steps=30)
     out = tmp_path_factory.mktemp("cube") / "data"
     write_dataset(cfg, out, ((i, collect_range(cfg, i)) for i in chunk_indices(cfg.episodes, 6)))
     return open_dataset(out)
@@ -42,12 +44,12 @@ def test_cube_trains_evaluates_and_is_diagnosed(ray_session, cube_dataset, tmp_p
     assert 0.0 <= ev.metrics["online_success"].value <= 100.0
 
     diag = run_diagnostics(spec, ds, ["plan_real", "cost_range_ratio"],
-                           DiagnosticsConfig(plan_real_pairs=3, candidates=16, pairs_per_call=3), workers=1)
+                           DiagnosticsConfig(plan_real_pairs=2, candidates=16, pairs_per_call=2), workers=1)
     plan_real = diag["plan_real"]
     distinct = plan_real.arrays["real_distinct"][1]
-    assert distinct.shape == (3,) and np.all((distinct >= 1) & (distinct <= 16))
+    assert distinct.shape == (2,) and np.all((distinct >= 1) & (distinct <= 16))
     summary = plan_real.attrs["summary"]
     # Every pair is either defined (counted in n), or undefined and counted as such.
-    assert plan_real.metrics["plan_real_spearman"].n + summary["undefined"] == 3
+    assert plan_real.metrics["plan_real_spearman"].n + summary["undefined"] == 2
     assert summary["low_support"] == int(np.sum(distinct < 3))
     assert diag["cost_range_ratio"].metrics["cost_range_ratio"].value >= 1.0

@@ -17,7 +17,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 SWEEP = {
     "name": "resume", "task": "tworoom", "preset": "tiny",
-    "dataset": {"episodes": 12, "max_steps": 50},
+    "dataset": {"episodes": 40, "max_steps": 50},  # 4 held-out trajectories: one per episode or pair
     "variants": {"lewm": {}, "dalewm": {}},
     "train": {"seeds": [0], "epochs": 1, "max_steps_per_epoch": 6, "max_val_steps": 1},
     "evaluate": {"episodes": 2, "seeds": [0], "budget": 30,

@@ -37,12 +37,26 @@ def test_every_job_is_done_and_every_array_opens_with_xarray(smoke_store):
             assert len(ds.variables) > 0
     tasks = {r["config"]["task"] for r in records.values() if r["kind"] == "evaluate"}
     assert tasks == {"tworoom", "reacher"}
+    # the references: one evaluation per (dataset, reference), on the variants' episodes
+    refs = sorted((r["config"]["task"], r["config"]["reference"]) for r in records.values()
+                  if r["kind"] == "evaluate" and "reference" in r["config"])
+    assert refs == sorted((t, n) for t in ("tworoom", "reacher") for n in ("oracle", "greedy", "random"))
+    for task in ("tworoom", "reacher"):
+        pairs = {json.dumps(store.stage(job_id, "evaluate").arrays["pairs"][1].tolist())
+                 for job_id, r in records.items() if r["kind"] == "evaluate" and r["config"]["task"] == task}
+        assert len(pairs) == 1  # every variant, epoch and reference ran the same episodes
 
 
 def test_the_report_is_written_with_tables_and_figures(smoke_store):
     report = smoke_store / "reports" / "smoke" / "report.md"
     text = report.read_text()
     assert "### Online success (%)" in text and "reacher" in text and "tworoom" in text
+    success = text.split("### Online success (%)")[1].split("\n### ")[0]
+    rows = [ln for ln in success.splitlines() if ln.startswith("| ")]
+    names = [ln.split(" | ")[0][2:] for ln in rows]
+    assert names[:3] == ["variant", "lewm", "dalewm"]  # the references beside the variants, labelled
+    assert names[3:6] == ["oracle (reference: ceiling)", "greedy (reference: floor)", "random (reference: floor)"]
+    assert all(ln.count("(n=6)") == 2 for ln in rows[3:6])  # 3 episodes x 2 evaluation seeds on both tasks
     assert "Plan-Real Spearman (tworoom)" in text and "### Figures" in text
     assert (smoke_store / "reports" / "smoke" / "smoke_learning_curves.png").is_file()
 
@@ -59,10 +73,13 @@ def test_status_query_and_compare_read_the_store(smoke_store, capsys, tmp_path):
     assert "smoke" in capsys.readouterr().out
     assert main(["query", "--store", str(smoke_store), "--metric", "online_success", "--format", "json"]) == 0
     rows = json.loads(capsys.readouterr().out)
-    assert {r["eval_seed"] for r in rows} == {0, 1} and {r["epoch"] for r in rows} == {1, 2}
+    assert {r["eval_seed"] for r in rows} == {0, 1} and {r["epoch"] for r in rows} == {1, 2, None}
+    refs = [r for r in rows if r["epoch"] is None]
+    assert sorted({r["variant"] for r in refs}) == ["greedy", "oracle", "random"]
+    assert all(r["train_seed"] is None for r in refs) and len(refs) == 3 * 2 * 2  # references x tasks x seeds
     assert main(["compare", "--store", str(smoke_store), "--baseline", "lewm", "--metric", "plan_real_spearman",
                  "--format", "csv"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].startswith("sweep,task,epoch,metric,variant") and len(lines) > 1
+    assert lines[0].startswith("sweep,task,epoch,metric,real_cost,variant") and len(lines) > 1
     assert main(["report", "--store", str(smoke_store), "--out", str(tmp_path / "r")]) == 0
     assert (tmp_path / "r" / "report.md").is_file()

@@ -1,7 +1,13 @@
 """A store filled with StageResults built in the test: isolates the store, queries and report from the
-science (the numbers are arbitrary but deterministic, shaped like the real stages)."""
+science (the numbers are arbitrary but deterministic, shaped like the real stages).
+
+Several training seeds, each with its own offset (``SEED_EFFECT``), so that the across-seed tests and
+the per-unit tests differ; within a seed, each arm has its own noise on the same units.
+"""
 
 from __future__ import annotations
+
+import zlib
 
 import numpy as np
 
@@ -11,13 +17,20 @@ from orchestrator.sweep import expand, parse_sweep
 
 SWEEP = {
     "name": "synth", "task": "pusht", "preset": "tiny",
-    "dataset": {"episodes": 6, "max_steps": 40},
+    "dataset": {"episodes": 80, "max_steps": 40},
     "variants": {"lewm": {}, "dalewm": {"beta": [0.03, 0.3]}},
-    "train": {"seeds": [0, 1], "epochs": 2, "checkpoints": "all"},
+    "train": {"seeds": [0, 1, 2], "epochs": 2, "checkpoints": "all"},
     "evaluate": {"episodes": 4, "seeds": [0, 1], "cem": {"samples": 16, "iterations": 2, "elites": 4}},
     "diagnostics": {"run": ["plan_real"], "plan_real_pairs": 5, "candidates": 8},
 }
 PAIRS = np.array([[0, 1, 25], [0, 3, 27], [1, 0, 24], [1, 2, 26], [2, 5, 29]])
+SEED_EFFECT = {0: 0.0, 1: 0.15, 2: -0.1, 3: 0.05}   # training seed -> offset shared by every arm
+
+
+def _rng(train_job, *salt: int) -> np.random.Generator:
+    """Deterministic per (training seed, arm, salt): arms see different noise on the same units."""
+    arm = zlib.crc32(repr((train_job.config["variant"], train_job.config.get("beta"))).encode())
+    return np.random.default_rng([train_job.config["seed"], arm, *salt])
 
 
 def _shift(job) -> float:
@@ -35,8 +48,13 @@ def train_stage(job) -> StageResult:
 
 
 def evaluate_stage(job, train_job) -> StageResult:
-    rng = np.random.default_rng(train_job.config["seed"] * 10 + job.config["epoch"])
-    p = 0.3 + _shift(train_job)
+    rng = _rng(train_job, job.config["epoch"])
+    p = 0.3 + _shift(train_job) + SEED_EFFECT[train_job.config["seed"]]
+    return _success_stage(job, rng, p)
+
+
+def _success_stage(job, rng: np.random.Generator, p: float) -> StageResult:
+    """An evaluation stage with success drawn at rate ``p`` for the job's seeds x episodes."""
     success = (rng.random((len(job.config["seeds"]), job.config["episodes"])) < p).astype(np.int8)
     r = StageResult("evaluate")
     r.add_array("eval_seed", ("eval_seed",), np.asarray(job.config["seeds"]))
@@ -46,12 +64,25 @@ def evaluate_stage(job, train_job) -> StageResult:
     return r
 
 
-def plan_real_stage(job, train_job, undefined: int | None = None) -> StageResult:
-    rng = np.random.default_rng(100 + train_job.config["seed"])
-    rho = np.clip(rng.normal(0.2, 0.1, len(PAIRS)) + _shift(train_job), -1, 1)
+REFERENCE_SUCCESS = {"oracle": 0.9, "greedy": 0.5, "random": 0.05}
+
+
+def reference_stage(job) -> StageResult:
+    """A reference's evaluation: no training seed, no epoch, the same episodes as the variants."""
+    name = job.config["reference"]
+    rng = np.random.default_rng([zlib.crc32(name.encode()), 7])
+    return _success_stage(job, rng, REFERENCE_SUCCESS[name])
+
+
+def plan_real_stage(job, train_job, undefined: int | None = None, real_cost: str = "paper") -> StageResult:
+    """``plan_real`` (or ``plan_real.pose``: against the pose cost, other numbers on the same pairs)."""
+    pose = real_cost == "pose"
+    rng = _rng(train_job, 100 + 50 * pose, job.config["epoch"])
+    rho = np.clip(rng.normal(0.2 + 0.4 * pose, 0.1, len(PAIRS)) + _shift(train_job)
+                  + SEED_EFFECT[train_job.config["seed"]], -1, 1)
     if undefined is not None:
         rho[undefined] = np.nan
-    r = StageResult("plan_real")
+    r = StageResult("plan_real" if not pose else "plan_real.pose", attrs={"real_cost": real_cost} if pose else {})
     r.add_array("pairs", ("pair", "pair_field"), PAIRS)
     r.add_array("spearman", ("pair",), rho)
     r.add_array("real_distinct", ("pair",), np.full(len(PAIRS), 1 if job.config["task"] == "cube" else 8))
@@ -59,6 +90,17 @@ def plan_real_stage(job, train_job, undefined: int | None = None) -> StageResult
     ok = np.isfinite(rho)
     r.add_metric("plan_real_spearman", rho[ok].mean(), int(ok.sum()))
     r.attrs["settings"] = {"candidates": 8}
+    return r
+
+
+def margin_stage(job, train_job, real_cost: str = "paper") -> StageResult:
+    rng = _rng(train_job, 300 + 50 * (real_cost == "pose"), job.config["epoch"])
+    r = StageResult("margin" if real_cost == "paper" else f"margin.{real_cost}", attrs={"real_cost": real_cost})
+    r.add_array("pairs", ("pair", "pair_field"), PAIRS)
+    for name, centre in (("p", 0.6), ("kappa", 1.0), ("tau_a", 0.3)):
+        values = rng.normal(centre + _shift(train_job), 0.05, len(PAIRS))
+        r.add_array(name, ("pair",), values)
+        r.add_metric(f"margin_{name}", values.mean(), len(values))
     return r
 
 
@@ -71,8 +113,10 @@ def cost_range_stage(train_job) -> StageResult:
     return r
 
 
-def fill(store_dir, undefined_in_lewm: int | None = None, sweep: dict = SWEEP) -> tuple[ResultStore, object]:
-    """Write every job of the synthetic sweep as done, with the stages above."""
+def fill(store_dir, undefined_in_lewm: int | None = None, sweep: dict = SWEEP,
+         pose: bool = False) -> tuple[ResultStore, object]:
+    """Write every job of the synthetic sweep as done, with the stages above; with ``pose`` a diagnose
+    job also stores plan_real.pose and margin / margin.pose (PushT's second real cost)."""
     graph = expand(parse_sweep(dict(sweep), "synth.yaml"))
     store = ResultStore(store_dir, writable=True)
     store.create()
@@ -82,12 +126,17 @@ def fill(store_dir, undefined_in_lewm: int | None = None, sweep: dict = SWEEP) -
         stages = []
         if job.kind == "train":
             stages = [train_stage(job)]
+        elif job.kind == "evaluate" and "reference" in job.config:
+            stages = [reference_stage(job)]
         elif job.kind == "evaluate":
             stages = [evaluate_stage(job, by[job.config["train"]])]
         elif job.kind == "diagnose":
             t = by[job.config["train"]]
             und = undefined_in_lewm if t.config["variant"] == "lewm" else None
             stages = [plan_real_stage(job, t, und), cost_range_stage(t)]
+            if pose:
+                stages += [plan_real_stage(job, t, real_cost="pose"), margin_stage(job, t),
+                           margin_stage(job, t, "pose")]
         store.add(JobRecord(job.id, job.kind, job.label, job.config, list(job.deps), DONE, now(), now(), 0.1,
                             provenance=provenance()), stages)
     store.flush()

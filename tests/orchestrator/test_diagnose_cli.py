@@ -58,14 +58,26 @@ def _bad_cases(tworoom, pusht, ckpt, tmp_path):
         "one candidate": (oracle + ["--candidates", "1"], "--candidates"),
         "zero workers": (oracle + ["--workers", "0"], "--workers"),
         "elites above samples": (oracle + ["--samples", "10", "--elites", "20"], "--elites"),
-        "probes without enough held-out episodes": (["--model", "oracle", "--task", "pusht", "--dataset", pusht],
-                                                    "probes"),
+        "probes without enough held-out episodes": (["--model", "oracle", "--task", "tworoom", "--dataset",
+                                                     _two_episodes(tmp_path), "--which", "probes"], "probes"),
+        "too few held-out trajectories": (oracle + ["--pairs", "31"], "need 31 held-out trajectories"),
     }
+
+
+def _two_episodes(tmp_path) -> str:
+    """A 4-episode TwoRoom dataset: one held-out episode, too few for the probes."""
+    from dalewm.data.collect import CollectConfig, chunk_indices, collect_range, write_dataset
+
+    cfg = CollectConfig(task="tworoom", policy="expert", episodes=4, resolution=32, seed=0, max_steps=40)
+    out = tmp_path / "four"
+    write_dataset(cfg, out, ((i, collect_range(cfg, i)) for i in chunk_indices(4, 4)))
+    return str(out)
 
 
 CASES = ["unknown diagnostic", "missing checkpoint", "corrupt checkpoint", "missing dataset", "dataset of another task",
          "checkpoint of another task", "unknown task", "zero pairs", "negative samples", "one candidate",
-         "zero workers", "elites above samples", "probes without enough held-out episodes"]
+         "zero workers", "elites above samples", "probes without enough held-out episodes",
+         "too few held-out trajectories"]
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -93,6 +105,25 @@ def test_oracle_in_process_json(tiny_tworoom, no_ray, capsys):
     assert out["plan_real"]["summary"]["defined"] == 3 and len(out["plan_real"]["pairs"]) == 3
     assert out["cem_stage"]["metrics"]["cem_stage_spearman_elite"]["value"] == pytest.approx(1.0)
     assert out["margin"]["metrics"]["margin_p"]["value"] == 1.0 and out["margin"]["bound_holds"] == 3
+    assert out["plan_real"]["real_cost"] == "paper" and out["plan_real"]["diagnostic"] == "plan_real"
+    assert not any("." in name for name in out)  # TwoRoom has the paper's real cost only
+
+
+def test_pusht_json_carries_plan_real_for_both_real_costs(tiny_pusht, no_ray, capsys):
+    rc = main(["diagnose", "--model", "oracle", "--task", "pusht", "--dataset", str(tiny_pusht.path),
+               "--which", "plan_real,cem_stage,margin,cost_range_ratio", "--in-process", "--format", "json", *SMALL])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert list(out) == ["plan_real", "plan_real.pose", "cem_stage", "cem_stage.pose", "cost_range_ratio",
+                         "margin", "margin.pose"]
+    assert [out[k]["real_cost"] for k in ("plan_real", "plan_real.pose", "cost_range_ratio")] == ["paper", "pose", None]
+    for name in ("plan_real", "plan_real.pose"):
+        assert set(out[name]["metrics"]) == {"plan_real_spearman"} and out[name]["diagnostic"] == "plan_real"
+        assert out[name]["pairs"] == out["plan_real"]["pairs"]
+    # PushT's oracle plans on the pose cost: against it the oracle is perfectly aligned
+    assert out["plan_real.pose"]["metrics"]["plan_real_spearman"] == {"value": pytest.approx(1.0), "n": 3}
+    assert out["margin.pose"]["metrics"]["margin_kappa"]["value"] == pytest.approx(1.0)
+    assert out["margin.pose"]["metrics"]["margin_p"]["value"] == 1.0
 
 
 def test_checkpoint_through_ray_table(ray_session, tiny_tworoom, tworoom_checkpoint, capsys):
@@ -101,11 +132,12 @@ def test_checkpoint_through_ray_table(ray_session, tiny_tworoom, tworoom_checkpo
                "--workers", "1", *SMALL])
     assert rc == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].split() == ["diagnostic", "metric", "value", "n"]
-    metrics = {line.split()[1]: line.split() for line in lines[1:]}
+    assert lines[0].split() == ["diagnostic", "real_cost", "metric", "value", "n"]
+    metrics = {line.split()[2]: line.split() for line in lines[1:]}
+    assert metrics["plan_real_spearman"][1] == "paper" and metrics["cost_range_ratio"][1] == "-"
     assert set(metrics) == {"plan_real_spearman", "cost_range_ratio", "disp_action_spearman"}
     # An untrained model's action conditioning is zero-initialised (AdaLN-zero): its latent costs may not
     # vary at all, and such pairs are undefined and counted. Either way the 3 pairs are accounted for.
     defined, undefined = map(int, re.search(r" defined (\d+), undefined (\d+)",
                                             " ".join(metrics["plan_real_spearman"])).groups())
-    assert defined + undefined == 3 and metrics["plan_real_spearman"][3] == str(defined)
+    assert defined + undefined == 3 and metrics["plan_real_spearman"][4] == str(defined)

@@ -93,3 +93,54 @@ def test_a_checkpoint_for_another_task_is_refused(no_ray, tiny_tworoom, tmp_path
     err = _bad(capsys, ["evaluate", "--checkpoint", str(path), "--task", "tworoom", "--dataset",
                         str(tiny_tworoom.path)])
     assert "is a pusht model, not tworoom" in err
+
+
+def _small_dataset(tmp_path_factory, task: str, policy: str, episodes: int, max_steps: int):
+    from dalewm.data.collect import CollectConfig, chunk_indices, collect_range, write_dataset
+    from dalewm.data.dataset import open_dataset
+
+    cfg = CollectConfig(task=task, policy=policy, episodes=episodes, resolution=16, seed=0, max_steps=max_steps)
+    out = tmp_path_factory.mktemp(task) / "data"
+    write_dataset(cfg, out, ((i, collect_range(cfg, i)) for i in chunk_indices(episodes, episodes)))
+    return open_dataset(out)
+
+
+@pytest.fixture(scope="module")
+def reference_datasets(tiny_tworoom, tiny_pusht, tmp_path_factory):
+    """A dataset per task with at least two held-out trajectories (Reacher and Cube at 16 px, short)."""
+    return {"tworoom": tiny_tworoom, "pusht": tiny_pusht,
+            "reacher": _small_dataset(tmp_path_factory, "reacher", "random", 20, 30),
+            "cube": _small_dataset(tmp_path_factory, "cube", "expert", 20, 30)}
+
+
+@pytest.mark.parametrize("task", ["tworoom", "pusht", "reacher", "cube"])
+def test_greedy_and_random_references_evaluate_alone_on_every_task(ray_session, reference_datasets, task, capsys):
+    ds = reference_datasets[task]
+    budget = 50 if task != "cube" else 10
+    for model in ("greedy", "random"):
+        args = ["evaluate", "--model", model, "--task", task, "--dataset", str(ds.path), "--episodes", "1",
+                "--eval-seeds", "0", "1", "--workers", "1", "--budget", str(budget)]
+        assert main([*args, "--format", "json"]) == 0
+        out = json.loads(capsys.readouterr().out)
+        assert out["model"] == model and out["budget"] == budget and out["n"] == 2
+        assert all(v in (0.0, 100.0) for v in out["online_success_per_seed"].values())
+    if task == "tworoom":
+        assert main(args) == 0  # the table names the reference as model-free
+        assert "online success of random on tworoom" in capsys.readouterr().out
+
+
+def test_reference_options_are_checked_before_ray(no_ray, tiny_tworoom, capsys):
+    base = ["evaluate", "--task", "tworoom", "--dataset", str(tiny_tworoom.path)]
+    assert "applies to --model oracle only" in _bad(capsys, [*base, "--model", "greedy", "--oracle-cost", "paper"])
+    assert "--budget: 0" in _bad(capsys, [*base, "--model", "random", "--budget", "0"])
+    assert "held-out" in _bad(capsys, [*base, "--model", "greedy", "--episodes", "50"])
+    with pytest.raises(SystemExit):
+        main([*base, "--model", "expert"])
+    assert "invalid choice" in capsys.readouterr().err
+
+
+def test_oracle_cost_is_checked_before_ray(no_ray, tiny_tworoom, tmp_path, capsys):
+    base = ["evaluate", "--task", "tworoom", "--dataset", str(tiny_tworoom.path)]
+    assert "tworoom has the real costs paper" in _bad(capsys, [*base, "--model", "oracle", "--oracle-cost", "pose"])
+    (tmp_path / "m.ckpt").write_bytes(b"x")
+    assert "oracle only" in _bad(capsys, [*base, "--checkpoint", str(tmp_path / "m.ckpt"), "--oracle-cost", "paper"])

@@ -1,14 +1,17 @@
-"""Paired statistics: Holm, pairing by explicit keys, NaN handling, and the scipy tests they wrap."""
+"""Paired statistics: Holm, pairing by explicit keys, NaN handling, the scipy tests they wrap, and the
+across-seed primary test with its cluster bootstrap over (training seed, unit)."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
 import pytest
 from scipy import stats as sst
 
-from orchestrator.stats import PairingError, compare_pair, compare_table, holm, summarize
+from orchestrator.stats import (ONE_SEED_NOTE, WILCOXON_MIN_SEEDS, PairingError, adjust_family, cluster_bootstrap,
+                                cluster_statistic, compare_pair, compare_table, holm, split_key, summarize)
 
 
 def test_holm_matches_the_worked_example():
@@ -78,3 +81,135 @@ def test_summary_counts_undefined():
     s = summarize([1.0, 2.0, float("nan"), 3.0])
     assert (s.mean, s.n, s.undefined) == (2.0, 3, 1)
     assert s.std == pytest.approx(1.0)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Training seeds: the across-seed primary test, the cluster bootstrap, Holm over a family
+# ---------------------------------------------------------------------------------------------------
+
+def _crossed(values: np.ndarray, names=("train_seed", "pair")) -> dict:
+    """{((train_seed, s), (pair, u)): value} from a seeds x units array."""
+    return {((names[0], s), (names[1], u)): float(values[s, u])
+            for s in range(values.shape[0]) for u in range(values.shape[1])}
+
+
+def _design(seed_spread: float, seeds: int = 4, units: int = 12, rng_seed: int = 5):
+    """Baseline and variant on the same (seed, unit) cells; the variant's effect differs by seed."""
+    rng = np.random.default_rng(rng_seed)
+    unit_level = rng.normal(0.3, 0.2, units)
+    base = unit_level[None, :] + rng.normal(0, 0.05, (seeds, units))
+    effect = 0.1 + seed_spread * rng.normal(0, 1, seeds)
+    var = base + effect[:, None] + rng.normal(0, 0.05, (seeds, units))
+    return var, base
+
+
+def test_across_seed_test_is_scipy_on_the_per_seed_means():
+    var, base = _design(0.1)
+    c = compare_pair("dalewm", _crossed(var), "lewm", _crossed(base), units="pairs")
+    assert (c.test, c.note, c.seeds, c.n, c.std_over) == ("across seeds", "", 4, 4 * 12, "training seeds")
+    mv, mb = var.mean(1), base.mean(1)
+    assert c.t == pytest.approx(sst.ttest_rel(mv, mb).statistic)
+    assert c.p_t == pytest.approx(sst.ttest_rel(mv, mb).pvalue)
+    assert c.mean == pytest.approx(mv.mean()) and c.std == pytest.approx(mv.std(ddof=1))
+    assert c.baseline_mean == pytest.approx(mb.mean()) and c.baseline_std == pytest.approx(mb.std(ddof=1))
+    assert math.isnan(c.p_wilcoxon)  # 4 seeds: below WILCOXON_MIN_SEEDS
+    # the per-unit test pooled over seeds stays as the secondary one
+    assert c.unit_p_t == pytest.approx(sst.ttest_rel(var.ravel(), base.ravel()).pvalue)
+    assert c.unit_p_wilcoxon == pytest.approx(sst.wilcoxon(var.ravel(), base.ravel()).pvalue)
+    assert c.diff == pytest.approx(np.mean(var - base))
+    assert c.ci_low < c.diff < c.ci_high
+
+
+def test_across_seed_wilcoxon_from_enough_seeds():
+    var, base = _design(0.1, seeds=WILCOXON_MIN_SEEDS)
+    c = compare_pair("v", _crossed(var), "b", _crossed(base))
+    assert c.p_wilcoxon == pytest.approx(sst.wilcoxon(var.mean(1), base.mean(1)).pvalue)
+
+
+def test_one_training_seed_says_it_covers_evaluation_variation_only():
+    var, base = _design(0.1, seeds=1)
+    c = compare_pair("v", _crossed(var), "b", _crossed(base), units="episodes")
+    assert (c.test, c.note, c.seeds, c.std_over) == ("per unit", ONE_SEED_NOTE, 1, "episodes")
+    assert (c.p_t, c.ci_low, c.ci_high) == (c.unit_p_t, c.unit_ci_low, c.unit_ci_high)
+    assert c.p_t == pytest.approx(sst.ttest_rel(var[0], base[0]).pvalue)
+
+
+def test_seed_sets_that_differ_are_refused():
+    var, base = _design(0.1, seeds=3)
+    fewer = {k: v for k, v in _crossed(var).items() if dict(k)["train_seed"] != 2}
+    with pytest.raises(PairingError, match="unpaired units"):
+        compare_pair("v", fewer, "b", _crossed(base))
+
+
+def test_cluster_statistic_is_the_mean_over_the_resampled_cells():
+    rng = np.random.default_rng(2)
+    diff = rng.normal(0, 1, (3, 5))
+    diff[1, 2] = diff[0, 4] = np.nan    # undefined cells are left out of the mean
+    for _ in range(50):
+        si, ui = rng.integers(0, 3, 3), rng.integers(0, 5, 5)
+        brute = diff[np.ix_(si, ui)]
+        cs = np.bincount(si, minlength=3)[None].astype(float)
+        cu = np.bincount(ui, minlength=5)[None].astype(float)
+        got = cluster_statistic(diff, cs, cu)[0]
+        if np.isfinite(brute).any():
+            assert got == pytest.approx(np.nanmean(brute))
+        else:
+            assert math.isnan(got)
+
+
+def test_cluster_bootstrap_on_a_small_case_spans_its_exact_distribution():
+    # 2 seeds x 2 units: 4 x 4 equally likely (seed draw, unit draw) resamples; each has probability
+    # 1/16 > 2.5%, so the percentile CI runs from the smallest to the largest of their means
+    diff = np.array([[0.0, 1.0], [3.0, 7.0]])
+    means = [diff[np.ix_(s, u)].mean() for s in itertools.product(range(2), repeat=2)
+             for u in itertools.product(range(2), repeat=2)]
+    lo, hi = cluster_bootstrap(diff)
+    assert (lo, hi) == (pytest.approx(min(means)), pytest.approx(max(means)))
+
+
+def test_cluster_bootstrap_is_seeded_and_contains_the_mean_difference():
+    var, base = _design(0.3)
+    a, b = cluster_bootstrap(var - base), cluster_bootstrap(var - base)
+    assert a == b
+    assert a[0] < np.mean(var - base) < a[1]
+    assert cluster_bootstrap(var - base, seed=1) != a
+
+
+def test_cluster_ci_is_wider_than_the_per_unit_ci_when_seeds_differ():
+    var, base = _design(0.5)
+    c = compare_pair("v", _crossed(var), "b", _crossed(base))
+    assert (c.ci_high - c.ci_low) > 2 * (c.unit_ci_high - c.unit_ci_low)
+    assert c.p_t > c.unit_p_t   # the seeds, not the pooled units, are the independent replicates
+
+
+def _holm_brute(p):
+    """Holm by its definition: adj_i = max over p_j <= p_i of (m - #{p_k < p_j}) p_j, capped at 1."""
+    p = np.asarray(p, dtype=float)
+    ok = np.isfinite(p)
+    m = int(ok.sum())
+    out = np.full(p.shape, np.nan)
+    for i in np.flatnonzero(ok):
+        out[i] = min(1.0, max((m - np.sum(p[ok] < pj)) * pj for pj in p[ok] if pj <= p[i]))
+    return out
+
+
+def test_holm_over_a_family_equals_the_brute_force_definition():
+    rng = np.random.default_rng(4)
+    p = rng.uniform(0, 0.2, 23)
+    p[[3, 9]] = p[5]          # ties
+    p[7] = np.nan             # an undefined test is not in the family
+    np.testing.assert_allclose(holm(p), _holm_brute(p))
+    comparisons = []
+    for k in range(6):
+        var, base = _design(0.05 * k, rng_seed=k)
+        comparisons.append(compare_pair(f"v{k}", _crossed(var), "b", _crossed(base)))
+    adjusted = adjust_family(comparisons)
+    np.testing.assert_allclose([c.p_t_holm for c in adjusted], _holm_brute([c.p_t for c in comparisons]))
+    np.testing.assert_allclose([c.unit_p_t_holm for c in adjusted], _holm_brute([c.unit_p_t for c in comparisons]))
+    assert all(c.family == 6 for c in adjusted)
+
+
+def test_split_key_names_the_training_seed_and_the_unit():
+    assert split_key((("train_seed", 2), ("pair", 3))) == (2, (("pair", 3),))
+    assert split_key(("pair", 3)) == (None, ("pair", 3))
+    assert split_key(7) == (None, 7)

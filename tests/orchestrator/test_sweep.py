@@ -9,13 +9,14 @@ import pytest
 import yaml
 
 from dalewm.errors import InputError
-from orchestrator.sweep import expand, load_sweep, parse_sweep
+from dalewm.planning.references import REFERENCES
+from orchestrator.sweep import VARIANT_WEIGHTS, expand, is_reference_job, load_sweep, parse_sweep
 
 SWEEPS = Path(__file__).resolve().parents[2] / "sweeps"
 
 BASE = {
     "name": "t", "task": "pusht", "preset": "tiny",
-    "dataset": {"episodes": 6, "max_steps": 40},
+    "dataset": {"episodes": 80, "max_steps": 40},
     "variants": {"lewm": {}, "dalewm": {"beta": [0.03, 0.3]}},
     "train": {"seeds": [0, 1], "epochs": 2, "checkpoints": "all"},
     "evaluate": {"episodes": 2, "seeds": [0], "cem": {"samples": 16, "iterations": 2, "elites": 4}},
@@ -70,7 +71,8 @@ def test_expansion_orders_jobs_after_their_inputs_and_crosses_grids():
         assert set(job.deps) <= seen
         seen.add(job.id)
     kinds = Counter(j.kind for j in graph.jobs)
-    assert kinds == {"collect": 1, "train": 3 * 2, "evaluate": 3 * 2 * 2, "diagnose": 3 * 2 * 2, "aggregate": 1}
+    # 3 arms x 2 seeds x 2 checkpoints, plus the 3 references once for the dataset
+    assert kinds == {"collect": 1, "train": 3 * 2, "evaluate": 3 * 2 * 2 + 3, "diagnose": 3 * 2 * 2, "aggregate": 1}
     lewm = [j for j in graph.of_kind("train") if j.config["variant"] == "lewm"][0].config
     assert (lewm["lambda_sig"], lewm["alpha"], lewm["beta"]) == (0.09, 0.0, 0.0)
     assert graph.resolutions == {"pusht": 32}  # the tiny preset's resolution
@@ -82,14 +84,56 @@ def test_identity_is_stable_and_changes_with_configuration_only():
     renamed = expand(parsed(name="other", resources={"sim_workers": 5}))
     assert [j.id for j in renamed.jobs if j.kind != "aggregate"] == [j.id for j in a.jobs if j.kind != "aggregate"]
     more = expand(parsed(train={"seeds": [0, 1], "epochs": 3, "checkpoints": [1, 2]}))
-    assert not {j.id for j in more.jobs if j.kind != "collect"} & {j.id for j in a.jobs}
+    assert not {j.id for j in more.jobs if j.kind != "collect" and not is_reference_job(j)} & {j.id for j in a.jobs}
     assert more.of_kind("collect")[0].id == a.of_kind("collect")[0].id  # same data, reused
+    assert {j.id for j in more.jobs if is_reference_job(j)} <= {j.id for j in a.jobs}  # references reused too
     explicit = expand(parsed(variants={"lewm": {}, "dalewm": {"beta": [0.03, 0.3], "alpha": 0.1}}))
     assert [j.id for j in explicit.jobs if j.kind != "aggregate"] == [j.id for j in a.jobs if j.kind != "aggregate"]
 
 
+def test_references_run_once_per_dataset_with_ids_that_ignore_the_variants():
+    graph = expand(parse_sweep({**BASE, "tasks": ["pusht", "tworoom"], "task": None,
+                                "dataset": {"episodes": 80, "max_steps": 40}}, "t.yaml"))
+    refs = [j for j in graph.of_kind("evaluate") if is_reference_job(j)]
+    collects = {j.config["task"]: j.id for j in graph.of_kind("collect")}
+    assert sorted((j.config["task"], j.config["reference"]) for j in refs) == sorted(
+        (t, r) for t in ("pusht", "tworoom") for r in ("oracle", "greedy", "random"))
+    for j in refs:
+        assert j.deps == (collects[j.config["task"]],) and "train" not in j.config and "epoch" not in j.config
+        assert ("cem" in j.config) == (j.config["reference"] == "oracle")  # only the oracle plans
+        variant_jobs = [v for v in graph.of_kind("evaluate") if not is_reference_job(v)
+                        and v.config["task"] == j.config["task"]]
+        assert (j.config["episodes"], j.config["seeds"], j.config["budget"]) == (
+            variant_jobs[0].config["episodes"], variant_jobs[0].config["seeds"], variant_jobs[0].config["budget"])
+    assert set(graph.of_kind("aggregate")[0].deps) >= {j.id for j in refs}
+    # the references' ids depend on the dataset and the evaluation alone: not on variants, seeds or epochs
+    other = expand(parse_sweep({**BASE, "tasks": ["pusht", "tworoom"], "task": None,
+                                "dataset": {"episodes": 80, "max_steps": 40}, "variants": {"lewm": {}},
+                                "train": {"seeds": [5], "epochs": 3}}, "t.yaml"))
+    assert {j.id for j in other.of_kind("evaluate") if is_reference_job(j)} == {j.id for j in refs}
+    # an evaluation change makes new reference jobs; an empty list turns them off; variant jobs keep their ids
+    fewer = expand(parsed(evaluate={**BASE["evaluate"], "references": ["greedy"]}))
+    assert [j.config["reference"] for j in fewer.of_kind("evaluate") if is_reference_job(j)] == ["greedy"]
+    off = expand(parsed(evaluate={**BASE["evaluate"], "references": []}))
+    assert not [j for j in off.of_kind("evaluate") if is_reference_job(j)]
+    assert {j.id for j in off.jobs if j.kind != "aggregate"} == {
+        j.id for j in expand(parsed()).jobs if j.kind != "aggregate" and not is_reference_job(j)}
+    longer = expand(parsed(evaluate={**BASE["evaluate"], "budget": 60}))
+    assert not {j.id for j in longer.of_kind("evaluate")} & {j.id for j in expand(parsed()).of_kind("evaluate")}
+    assert not set(REFERENCES) & set(VARIANT_WEIGHTS)  # a reference's name never reads as a variant's
+
+
+def test_unknown_or_repeated_references_are_refused():
+    err = refused({**BASE, "evaluate": {**BASE["evaluate"], "references": ["oracle", "expert"]}},
+                  "evaluate.references[1]")
+    assert "unknown reference 'expert'" in str(err) and "oracle, greedy, random" in str(err)
+    refused({**BASE, "evaluate": {**BASE["evaluate"], "references": ["greedy", "greedy"]}}, "evaluate.references")
+    refused({**BASE, "evaluate": {**BASE["evaluate"], "references": "greedy"}}, "evaluate.references")
+    assert parsed().evaluate.references == ["oracle", "greedy", "random"]  # the default
+
+
 def test_preset_override_replaces_the_preset_and_its_resolution():
-    sweep = parse_sweep({**BASE, "preset": "paper", "dataset": {"episodes": 6, "resolution": 224}}, "t.yaml",
+    sweep = parse_sweep({**BASE, "preset": "paper", "dataset": {"episodes": 80, "resolution": 224}}, "t.yaml",
                         preset_override="tiny")
     assert sweep.preset == "tiny" and expand(sweep).resolutions["pusht"] == 32
 
@@ -115,6 +159,18 @@ def test_preset_override_replaces_the_preset_and_its_resolution():
 def test_bad_input_is_one_error_naming_the_field(change, field):
     err = refused({**BASE, **change}, field)
     assert "\n" not in str(err) and str(err).startswith("t.yaml: ")
+
+
+def test_datasets_too_small_for_independent_units_are_refused():
+    # 80 episodes hold out 8 trajectories: 3 seeds x 3 episodes need 9, 9 pairs need 9
+    with pytest.raises(InputError, match=r"evaluate.episodes: 3 episodes .* need 9 held-out trajectories .* hold out 8"):
+        parse_sweep({**BASE, "evaluate": {"episodes": 3, "seeds": [0, 1, 2]}}, "t.yaml")
+    with pytest.raises(InputError, match="diagnostics.plan_real_pairs: 9 plan_real pairs need 9"):
+        parse_sweep({**BASE, "diagnostics": {"run": ["margin"], "plan_real_pairs": 9}}, "t.yaml")
+    with pytest.raises(InputError, match="diagnostics.cem_pairs: 5 cem_stage pairs need 10"):
+        parse_sweep({**BASE, "diagnostics": {"run": ["cem_stage"], "cem_pairs": 5, "seed": 1}}, "t.yaml")
+    parse_sweep({**BASE, "evaluate": {"episodes": 4, "seeds": [0, 1]},
+                 "diagnostics": {"run": ["plan_real", "cem_stage"], "plan_real_pairs": 8, "cem_pairs": 8}}, "t.yaml")
 
 
 def test_malformed_yaml_and_missing_files(tmp_path):

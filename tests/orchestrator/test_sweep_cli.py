@@ -26,6 +26,7 @@ def _write(tmp_path, data) -> Path:
     ({**SWEEP, "variants": {"lewm": {}, "magic": {}}}, "variants.magic: unknown variant"),
     ({**SWEEP, "task": "mars"}, "task: unknown task 'mars'"),
     ({**SWEEP, "evaluate": {"episodes": -1}}, "evaluate.episodes: must not be negative"),
+    ({**SWEEP, "evaluate": {"references": ["oracle", "expert"]}}, "evaluate.references[1]: unknown reference"),
 ])
 def test_bad_sweep_files_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, data, expect):
     path = _write(tmp_path, data)
@@ -61,7 +62,8 @@ def test_dry_run_prints_the_job_table_and_writes_nothing(tmp_path, capsys):
     assert main(["sweep", str(path), "--store", str(tmp_path / "s"), "--dry-run"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[0].split() == ["kind", "job", "id", "state", "label"]
-    assert out[-1].endswith("to run") and sum(1 for line in out if line.startswith("train ")) == 6
+    trains = 3 * len(SWEEP["train"]["seeds"])  # lewm and dalewm at two betas, per training seed
+    assert out[-1].endswith("to run") and sum(1 for line in out if line.startswith("train ")) == trains
     assert not (tmp_path / "s").exists()
 
 

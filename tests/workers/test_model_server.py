@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
 
 from dalewm.data.dataset import split_episodes
 from dalewm.envs import make
+from dalewm.planning.actions import task_normalizer
 from dalewm.planning.cem import CEMConfig
 from dalewm.planning.oracle import OracleWorldModel
 from dalewm.planning.planner import plan_requests
@@ -21,12 +24,16 @@ CFG = CEMConfig(samples=32, iterations=4, elites=5, horizon=2, receding_horizon=
 
 def dataset_requests(ds, n: int, cfg: CEMConfig = CFG, seed0: int = 0, snapshot_iters=()) -> list[PlanRequest]:
     split = split_episodes(ds.num_episodes, seed=0)
+    task = make(ds.task, resolution=ds.resolution)
+    normalizer = task_normalizer(task, ds.norm_stats(split.train))  # what the server's models were fit with
+    task.close()
     reqs = []
     for i in range(n):
         ep = int(split.val[i % len(split.val)])
         s, g = ds.row(ep, i), ds.row(ep, i + 24)
         start, goal = Observations(ds.pixels[[s]], ds.state[[s]]), Observations(ds.pixels[[g]], ds.state[[g]])
-        reqs.append(PlanRequest(start, goal, seed=seed0 + i, cem=cfg, snapshot_iters=snapshot_iters))
+        reqs.append(PlanRequest(start, goal, seed=seed0 + i, cem=cfg, snapshot_iters=snapshot_iters,
+                                normalizer=normalizer))
     return reqs
 
 
@@ -159,6 +166,12 @@ def test_a_bad_request_fails_alone(ray_session, tiny_tworoom, oracle_spec, serve
     ok = server.plan.remote("oracle", good)
     with pytest.raises(Exception, match="snapshot iterations"):
         ray_session.get(server.plan.remote("oracle", bad))
+    # a request that would be projected (and executed) with other action statistics than the model's
+    other = dataset_requests(tiny_tworoom, 1)[0]
+    dec = other.normalizer
+    skewed = dataclasses.replace(other, normalizer=dataclasses.replace(dec, std=dec.std * 1.5))
+    with pytest.raises(Exception, match="action statistics"):
+        ray_session.get(server.plan.remote("oracle", [skewed]))
     assert len(ray_session.get(ok)) == 2
 
 

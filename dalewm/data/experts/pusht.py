@@ -35,7 +35,7 @@ import numpy as np
 
 from dalewm.envs.pusht import AGENT_RADIUS, BAR_BOX, GOAL_POSE, STEM_BOX, PushT, agent_path
 
-EPISODE_LIMIT = 300           # raw steps (30 s at 10 Hz)
+EPISODE_LIMIT = 400           # raw steps (40 s at 10 Hz): room for the half-pace expert's longer episodes
 ANGLE_WEIGHT = 60.0           # world units of position error worth one radian of angle error
 STEP_COST = 0.5               # cost per raw step spent, so that short primitives win ties
 PUSH_LENGTH = 12.0            # agent displacement per push step
@@ -48,6 +48,10 @@ HULL_MARGIN = AGENT_RADIUS + 7.0
 LOOKAHEAD_BRANCHES = 4
 DONE_ERROR = 10.0             # pose error at which an episode counts as finished (well inside success)
 DEFAULT_NOISE = 0.1           # action-noise std used for data collection
+DEFAULT_PACE = 0.5            # speed of pushes and approaches, as a fraction of the lengths above
+# Half pace: at full pace the expert turned the T by a median 0.76 rad in the 24 steps between an
+# evaluation start and its goal, and the oracle planner (pose cost, the paper's CEM and 50-step budget)
+# solved only a few of those episodes; at half pace the goals lie about half as far (README, Data).
 
 # The T's outline (CoG frame) as edges (start, end, outward normal); see dalewm.envs.pusht.
 _T_OUTLINE = (
@@ -172,9 +176,20 @@ def pose_error(state: np.ndarray, goal_pose: tuple = GOAL_POSE) -> float:
 class PushTExpert:
     """Policy protocol: ``reset(task, episode_seed)``, ``act(task, state) -> raw action`` (2-D)."""
 
-    def __init__(self, seed: int = 0, noise: float = DEFAULT_NOISE, goal_pose: tuple = GOAL_POSE):
+    def __init__(self, seed: int = 0, noise: float = DEFAULT_NOISE, goal_pose: tuple = GOAL_POSE,
+                 pace: float = DEFAULT_PACE):
+        if not 0.0 < pace <= 1.0:
+            raise ValueError(f"pusht expert: pace must be in (0, 1], got {pace}")
         self.seed = int(seed)
         self.noise = float(noise)
+        self.pace = float(pace)
+        # A slower pace moves the agent less per step and takes proportionally more steps for the same
+        # push or approach, at the same cost per unit of agent motion.
+        self.push_length = PUSH_LENGTH * self.pace
+        self.push_steps = math.ceil(PUSH_STEPS / self.pace)
+        self.approach_length = APPROACH_LENGTH * self.pace
+        self.approach_steps = math.ceil(APPROACH_STEPS / self.pace)
+        self.step_cost = STEP_COST * self.pace
         self.goal_pose = tuple(float(v) for v in goal_pose)
         self._sim = PushT(resolution=32)
         self._queue: list[np.ndarray] = []
@@ -225,7 +240,7 @@ class PushTExpert:
         for score, actions, end in results[:LOOKAHEAD_BRANCHES]:
             nxt = self._primitives(end)
             if nxt:
-                s2 = min(r[0] for r in nxt) + STEP_COST * len(actions)
+                s2 = min(r[0] for r in nxt) + self.step_cost * len(actions)
                 if s2 < chosen_score:
                     chosen, chosen_score = (score, actions, end), s2
         if chosen_score >= base - 1.0:
@@ -265,9 +280,8 @@ class PushTExpert:
             nodes.append((nodes[-1] + step) % n)
         return start + [_NODES[m] for m in nodes] + [target]
 
-    @staticmethod
-    def _follow(sim: PushT, s: np.ndarray, points: list[tuple[float, float]]) -> list[np.ndarray] | None:
-        """Drive the agent along a world polyline at APPROACH_LENGTH per step (None: end not reached).
+    def _follow(self, sim: PushT, s: np.ndarray, points: list[tuple[float, float]]) -> list[np.ndarray] | None:
+        """Drive the agent along a world polyline at ``approach_length`` per step (None: end not reached).
 
         Each step aims at the point one step length further along the path than the last aim, less
         the distance the agent lags behind it, so the motion is smooth through way points.
@@ -279,10 +293,10 @@ class PushTExpert:
         actions: list[np.ndarray] = []
         aim = 0.0
         lag = 0.0
-        while len(actions) < APPROACH_STEPS:
+        while len(actions) < self.approach_steps:
             if aim >= total and lag < 1.0:
                 return actions
-            aim = min(total, aim + max(APPROACH_LENGTH - lag, 0.0))
+            aim = min(total, aim + max(self.approach_length - lag, 0.0))
             i = min(int(np.searchsorted(cum, aim, side="right")) - 1, len(seg) - 1)
             t = (aim - cum[i]) / seg[i] if seg[i] > 0 else 0.0
             gx, gy = pts[i] + t * (pts[i + 1] - pts[i])
@@ -309,11 +323,11 @@ class PushTExpert:
             c, sn = math.cos(state[4]), math.sin(state[4])
             wx, wy = c * ux - sn * uy, sn * ux + c * uy
             best = None
-            for i in range(PUSH_STEPS):
-                a = _action_to(s, wx * PUSH_LENGTH, wy * PUSH_LENGTH)
+            for i in range(self.push_steps):
+                a = _action_to(s, wx * self.push_length, wy * self.push_length)
                 s = sim.step(a)
                 actions.append(a)
-                score = pose_error(s, self.goal_pose) + STEP_COST * len(actions)
+                score = pose_error(s, self.goal_pose) + self.step_cost * len(actions)
                 if best is None or score < best[0]:
                     best = (score, list(actions), s.copy())
             out.append(best)
@@ -321,14 +335,14 @@ class PushTExpert:
 
 
 def success_rate(episodes: int = 100, seed: int = 0, limit: int = EPISODE_LIMIT, noise: float = DEFAULT_NOISE,
-                 verbose: bool = False) -> tuple[float, float, float]:
+                 verbose: bool = False, pace: float = DEFAULT_PACE) -> tuple[float, float, float]:
     """(success rate, mean steps to success, seconds per episode) over reset seeds 0..episodes-1.
 
     An episode succeeds when the block reaches the goal pose (``PushT.block_at_goal``) within
     ``limit`` raw steps.
     """
     task = PushT(resolution=32)
-    expert = PushTExpert(seed=seed, noise=noise)
+    expert = PushTExpert(seed=seed, noise=noise, pace=pace)
     wins, steps_to_win = 0, []
     t0 = time.perf_counter()
     for episode in range(episodes):
@@ -353,8 +367,10 @@ if __name__ == "__main__":
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--limit", type=int, default=EPISODE_LIMIT, help="raw steps per episode at most")
     parser.add_argument("--noise", type=float, default=DEFAULT_NOISE, help="std of the Gaussian action noise")
+    parser.add_argument("--pace", type=float, default=DEFAULT_PACE, help="push and approach speed, fraction of full")
     parser.add_argument("--verbose", action="store_true")
     a = parser.parse_args()
-    rate, mean_steps, sec = success_rate(a.episodes, a.seed, a.limit, a.noise, a.verbose)
-    print(f"pusht expert: {rate:.1%} success over {a.episodes} episodes (limit {a.limit} steps, noise {a.noise}); "
+    rate, mean_steps, sec = success_rate(a.episodes, a.seed, a.limit, a.noise, a.verbose, a.pace)
+    print(f"pusht expert: {rate:.1%} success over {a.episodes} episodes (limit {a.limit} steps, noise {a.noise}, "
+          f"pace {a.pace}); "
           f"{mean_steps:.0f} steps to success on average; {sec:.2f} s per episode")

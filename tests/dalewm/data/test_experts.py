@@ -46,7 +46,7 @@ def test_registry_is_a_plain_dict_that_extends():
 
 
 def test_episode_limits():
-    assert episode_limit("pusht") == PUSHT_LIMIT == 300
+    assert episode_limit("pusht") == PUSHT_LIMIT == 400
     assert set(EPISODE_LIMITS) == {"pusht", "tworoom", "reacher", "cube"}
     assert all(episode_limit(t) > 25 for t in EPISODE_LIMITS)  # evaluation goals are 24 rows ahead
 
@@ -149,3 +149,25 @@ def test_tworoom_expert_keeps_walking_and_is_noisy_and_seeded():
     np.testing.assert_array_equal(runs[0], runs[1])
     assert not np.array_equal(runs[0], runs[2])
     assert np.all(np.abs(runs[0]) <= 1.0) and runs[0].std() > 0.3
+
+
+def test_pusht_expert_pace_slows_the_agent_and_still_reaches_the_goal():
+    """A slower pace moves the agent less per step; the pushes stay purposeful (the block ends at the goal)."""
+    env = PushT(resolution=32)
+    speeds = {}
+    for pace in (1.0, 0.5):
+        expert = PushTExpert(seed=0, noise=0.0, pace=pace)
+        s = env.reset(101)
+        expert.reset(env, 101)
+        path = [s]
+        for _ in range(PUSHT_LIMIT):
+            s = env.step(expert.act(env, s))
+            path.append(s)
+            if expert.done(env, s):
+                break
+        assert env.block_at_goal(s)
+        path = np.stack(path)
+        speeds[pace] = np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1).mean()
+    assert speeds[0.5] < 0.75 * speeds[1.0]
+    with pytest.raises(ValueError, match="pace"):
+        PushTExpert(pace=0.0)

@@ -1,8 +1,9 @@
 """Validation on real tasks: the oracle is perfectly aligned, a model with random latents is not.
 
-The oracle's latent is the task state and its rollout the simulator, so its latent cost is the
-squared real cost: every defined Plan-Real and CEM-stage Spearman must be +1 and the margin check
-must give kappa = 1, eta = 0, p = 1. A model whose latents are noise must average Plan-Real ~ 0.
+The oracle's rollout is the simulator and its latent cost the square of the real cost it plans on
+(PushT: the pose cost, measured as ``real_cost=pose``; elsewhere the paper's): against that real cost
+every defined Plan-Real and CEM-stage Spearman must be +1 and the margin check must give kappa = 1,
+eta = 0, p = 1. A model whose latents are noise must average Plan-Real ~ 0.
 """
 
 from __future__ import annotations
@@ -16,8 +17,9 @@ from dalewm.diagnostics.config import DiagnosticsConfig
 from dalewm.diagnostics.runner import Subject, run_local, run_local_spec
 from dalewm.envs import make
 
-SMALL = DiagnosticsConfig(plan_real_pairs=8, candidates=32, cem_pairs=4, samples=48, iterations=6, elites=8,
+SMALL = DiagnosticsConfig(plan_real_pairs=6, candidates=32, cem_pairs=4, samples=48, iterations=6, elites=8,
                           stage_candidates=16)
+ORACLE_REAL_COST = {"tworoom": "paper", "pusht": "pose"}   # the real cost each oracle plans on
 
 
 def oracle_spec(ds) -> dict:
@@ -28,24 +30,40 @@ def oracle_spec(ds) -> dict:
 def test_oracle_is_perfectly_aligned(fixture, request):
     ds = request.getfixturevalue(fixture)
     res = run_local_spec(["plan_real", "cem_stage", "margin", "cost_range_ratio"], oracle_spec(ds), ds, SMALL)
+    rc = ORACLE_REAL_COST[ds.task]
+    suffix = "" if rc == "paper" else f".{rc}"
+    costs = ("paper", "pose") if ds.task == "pusht" else ("paper",)
+    named = [f"{d}{'' if c == 'paper' else '.' + c}" for d in ("plan_real", "cem_stage") for c in costs]
+    assert list(res) == named + ["cost_range_ratio"] + [n.replace("cem_stage", "margin") for n in named[len(costs):]]
+    for name, result in res.items():
+        assert result.stage == name
+        assert result.attrs.get("real_cost") == (None if name == "cost_range_ratio" else name.partition(".")[2] or "paper")
 
-    rho = res["plan_real"].arrays["spearman"][1]
+    plan_real = res["plan_real" + suffix]
+    rho = plan_real.arrays["spearman"][1]
     defined = np.isfinite(rho)
-    assert defined.sum() >= 6
+    assert defined.sum() >= 5
     np.testing.assert_allclose(rho[defined], 1.0, atol=1e-12)
-    assert res["plan_real"].metrics["plan_real_spearman"].value == pytest.approx(1.0)
-    assert res["plan_real"].metrics["plan_real_spearman"].n == defined.sum()
-    # The oracle's latent cost is exactly the squared real cost, candidate by candidate.
-    lat, real = res["plan_real"].arrays["latent_cost"][1], res["plan_real"].arrays["real_cost"][1]
+    assert plan_real.metrics["plan_real_spearman"].value == pytest.approx(1.0)
+    assert plan_real.metrics["plan_real_spearman"].n == defined.sum()
+    # The oracle's latent cost is exactly the squared real cost it plans on, candidate by candidate.
+    lat, real = plan_real.arrays["latent_cost"][1], plan_real.arrays["real_cost"][1]
     np.testing.assert_allclose(lat, real ** 2, rtol=1e-9)
+    # every real cost ranks the same candidates: one latent cost, one population
+    for c in costs:
+        other = res["plan_real" + ("" if c == "paper" else "." + c)]
+        np.testing.assert_array_equal(other.arrays["latent_cost"][1], lat)
+        np.testing.assert_array_equal(other.arrays["pairs"][1], plan_real.arrays["pairs"][1])
+    if ds.task == "pusht":  # the paper's 7-D cost is not the one the oracle plans on
+        assert not np.allclose(res["plan_real"].arrays["real_cost"][1], real)
 
-    stages = res["cem_stage"].arrays["spearman"][1]
+    stages = res["cem_stage" + suffix].arrays["spearman"][1]
     assert stages.shape == (4, 3)
     np.testing.assert_allclose(stages[np.isfinite(stages)], 1.0, atol=1e-12)
     for stage in ("random", "mid", "elite"):
-        assert res["cem_stage"].metrics[f"cem_stage_spearman_{stage}"].value == pytest.approx(1.0)
+        assert res["cem_stage" + suffix].metrics[f"cem_stage_spearman_{stage}"].value == pytest.approx(1.0)
 
-    m = res["margin"]
+    m = res["margin" + suffix]
     np.testing.assert_allclose(m.arrays["kappa"][1], 1.0, rtol=1e-9)
     np.testing.assert_allclose(m.arrays["eta"][1], 0.0, atol=1e-6 * real.max())
     np.testing.assert_array_equal(m.arrays["p"][1], 1.0)

@@ -194,7 +194,7 @@ def test_plan_real_and_cem_stage_results_count_cube_style_ties():
     real[3, :5] = [0.01, 0.012, 0.015, 0.018, 0.02]     # 6 distinct: supported
     latent = rng.uniform(1, 2, (p, n))                  # pair 4 stays a constant (jittered) block
     cfg = DiagnosticsConfig()
-    res = plan_real_result(ScoredPopulation(pairs, np.zeros((p, n, 5, 10), np.float32), latent, real), cfg)
+    res = plan_real_result(ScoredPopulation(pairs, np.zeros((p, n, 5, 10), np.float32), latent, {"paper": real}), cfg)
     np.testing.assert_array_equal(res.arrays["real_distinct"][1], [1, 2, 64, 6, 1])
     s = res.attrs["summary"]
     assert (s["defined"], s["undefined"], s["low_support"], s["supported"]) == (3, 2, 3, 2)
@@ -203,7 +203,8 @@ def test_plan_real_and_cem_stage_results_count_cube_style_ties():
 
     stage_real = {"random": real, "mid": real[:, :32], "elite": real[:, :30]}
     stage_lat = {"random": latent, "mid": latent[:, :32], "elite": latent[:, :30]}
-    runs = CemRuns(pairs, [], {"random": 0, "mid": 15, "elite": 29}, stage_lat, stage_real, np.zeros((p, 30, 3)))
+    runs = CemRuns(pairs, [], {"random": 0, "mid": 15, "elite": 29}, stage_lat, {"paper": stage_real},
+                   np.zeros((p, 30, 3)))
     cem = cem_stage_result(runs, cfg)
     np.testing.assert_array_equal(cem.arrays["real_distinct"][1][:, 2], [1, 2, 30, 6, 1])
     assert cem.metrics["cem_stage_spearman_elite"].n == 3

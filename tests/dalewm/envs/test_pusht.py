@@ -333,3 +333,82 @@ def test_rollout_batch_matches_sequential_steps():
         other.set_state(starts[i])
         for t in range(6):
             np.testing.assert_array_equal(out[i, t], other.step(acts[i, t]))
+
+
+def _t_points(spacing: float = 1.0) -> np.ndarray:
+    """Cell centres of a ``spacing`` grid over the T (bar and stem, CoG frame): a uniform area sample."""
+    pts = []
+    for cx, cy, hx, hy in (P.BAR_BOX, P.STEM_BOX):
+        xs = np.arange(cx - hx + spacing / 2, cx + hx, spacing)
+        ys = np.arange(cy - hy + spacing / 2, cy + hy, spacing)
+        pts.append(np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2))
+    return np.concatenate(pts)
+
+
+def _brute_pose_cost(s: np.ndarray, g: np.ndarray, pts: np.ndarray) -> float:
+    """Agent distance plus the RMS distance of the T's sample points placed at the two block poses
+    (the same body-to-world map as the renderer's ``block_polygons``)."""
+    def place(st):
+        c, sn = math.cos(st[4]), math.sin(st[4])
+        return pts @ np.array([[c, sn], [-sn, c]]) + st[2:4]
+
+    rms = math.sqrt(np.mean(np.sum((place(s) - place(g)) ** 2, axis=1)))
+    return math.hypot(s[0] - g[0], s[1] - g[1]) + rms
+
+
+def _random_states(rng, n: int) -> np.ndarray:
+    return np.column_stack([rng.uniform(0, 512, (n, 4)), rng.uniform(-4 * math.pi, 4 * math.pi, n),
+                            rng.normal(0, 300, (n, 2))])
+
+
+def test_pose_cost_is_agent_distance_plus_rms_distance_over_the_t():
+    env = PushT(resolution=32)
+    rng = np.random.default_rng(3)
+    pts = _t_points()
+    assert len(pts) == 120 * 30 + 30 * 90  # the T's area at one point per unit square
+    states, goals = _random_states(rng, 40), _random_states(rng, 40)
+    goals[:10, 2:4] = states[:10, 2:4]  # pure rotations
+    goals[10:20, 4] = states[10:20, 4]  # pure translations
+    brute = np.array([_brute_pose_cost(s, g, pts) for s, g in zip(states, goals)])
+    batch = env.pose_cost_batch(states, goals)
+    np.testing.assert_allclose(batch, brute, rtol=1e-4)
+    assert [env.pose_cost(s, g) for s, g in zip(states, goals)] == pytest.approx(batch, rel=1e-12)
+    # a pure translation moves every point of the T by the same vector
+    d = np.hypot(*(states[10:20, :2] - goals[10:20, :2]).T) + np.hypot(*(states[10:20, 2:4] - goals[10:20, 2:4]).T)
+    np.testing.assert_allclose(batch[10:20], d, rtol=1e-12)
+
+
+def test_pose_cost_is_zero_for_equal_poses_and_ignores_velocity():
+    env = PushT(resolution=32)
+    rng = np.random.default_rng(4)
+    states = _random_states(rng, 20)
+    other = states.copy()
+    other[:, 5:] = rng.normal(0, 500, (20, 2))
+    np.testing.assert_allclose(env.pose_cost_batch(states, states), 0.0, atol=1e-9)
+    np.testing.assert_allclose(env.pose_cost_batch(other, states), 0.0, atol=1e-9)
+    goals = _random_states(rng, 20)
+    np.testing.assert_allclose(env.pose_cost_batch(other, goals), env.pose_cost_batch(states, goals), rtol=1e-12)
+    assert env.task_cost(other[0], states[0]) > 0  # the paper's cost sees the velocity
+
+
+def test_pose_cost_wraps_the_angle():
+    env = PushT(resolution=32)
+    rng = np.random.default_rng(5)
+    states = _random_states(rng, 20)
+    turned = states.copy()
+    turned[:, 4] += 2 * math.pi * rng.integers(-3, 4, 20)
+    np.testing.assert_allclose(env.pose_cost_batch(turned, states), 0.0, atol=1e-9)
+    goals = _random_states(rng, 20)
+    np.testing.assert_allclose(env.pose_cost_batch(turned, goals), env.pose_cost_batch(states, goals), rtol=1e-9)
+    # a rotation by a and by a - 2 pi cost the same, and a half turn more than a quarter turn
+    s = np.array([100.0, 100.0, 256.0, 256.0, 0.3, 0.0, 0.0])
+    quarter, half, back = s.copy(), s.copy(), s.copy()
+    quarter[4] += math.pi / 2
+    half[4] += math.pi
+    back[4] -= 3 * math.pi / 2
+    assert env.pose_cost(s, quarter) == pytest.approx(env.pose_cost(s, back), rel=1e-12)
+    assert env.pose_cost(s, half) > env.pose_cost(s, quarter) > 0
+    # about the CoG a quarter turn moves the T's points by sqrt(2 (|centroid|^2 + gyration^2)) RMS
+    assert env.pose_cost(s, quarter) == pytest.approx(math.sqrt(2 * (math.hypot(*P.T_CENTROID) ** 2 + P.T_GYRATION ** 2)),
+                                                      rel=1e-12)
+    assert "pose" in env.real_costs and "paper" in env.real_costs

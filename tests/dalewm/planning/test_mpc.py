@@ -26,7 +26,8 @@ def test_episode_lists_are_fixed_by_dataset_split_and_seed(tiny_tworoom):
     other = evaluation_episodes(ds, split, eval_seed=1, n=6)
     key = [(e.dataset_episode, e.start, e.goal) for e in a]
     assert key == [(e.dataset_episode, e.start, e.goal) for e in b]
-    assert key != [(e.dataset_episode, e.start, e.goal) for e in other]
+    # independent units: the two seeds' episodes come from 12 distinct held-out trajectories
+    assert len({e.dataset_episode for e in a + other}) == 12
     task = make("tworoom", resolution=ds.resolution)
     for i, e in enumerate(a):
         assert e.episode == i and e.eval_seed == 0

@@ -5,13 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dalewm.data.normalization import ActionNormalizer
 from dalewm.planning.cem import CEMConfig
 from dalewm.planning.planner import LocalPlanner, plan_mixed, plan_requests
 from dalewm.planning.protocol import Observations
 from dalewm.planning.requests import PlanRequest
 
 CFG = CEMConfig(samples=24, iterations=4, elites=4, horizon=3, receding_horizon=2)
-
+# z-scores beyond about +-1.2 decode outside the box [-1, 1]: many N(0, I) candidates need projecting
+NORMALIZER = ActionNormalizer(np.array([0.1, -0.2]), np.array([0.7, 0.8]), -np.ones(2), np.ones(2))
 
 
 
@@ -23,7 +25,7 @@ def requests(n: int, cfg: CEMConfig = CFG, snapshot_iters=(), seed0: int = 10) -
     rng = np.random.default_rng(0)
     starts, goals = random_obs(rng, n), random_obs(rng, n)
     return [PlanRequest(start=starts.take([i]), goal=goals.take([i]), seed=seed0 + i, cem=cfg,
-                        snapshot_iters=snapshot_iters) for i in range(n)]
+                        snapshot_iters=snapshot_iters, normalizer=NORMALIZER) for i in range(n)]
 
 
 @pytest.fixture(scope="module")
@@ -66,14 +68,14 @@ def test_elite_latents_are_the_predictions_behind_the_elite_costs(model):
         goal = model.encode(req.goal).double().numpy()
         np.testing.assert_allclose(((r.elite_latents - goal) ** 2).sum(-1), r.elite_costs, rtol=1e-4)
         assert np.all(np.diff(r.elite_costs) >= 0)
-        # the plan is the mean the elites were refit to
+        # the plan is the (projected) mean the elites were refit to
         np.testing.assert_allclose(r.plan, r.elites.mean(0), rtol=1e-5, atol=1e-6)
 
 
 def test_each_request_gets_only_its_own_snapshots(model):
     a, b = requests(2)
-    a = PlanRequest(a.start, a.goal, a.seed, CFG, snapshot_iters=(0,))
-    b = PlanRequest(b.start, b.goal, b.seed, CFG, snapshot_iters=(1, 3))
+    a = PlanRequest(a.start, a.goal, a.seed, CFG, snapshot_iters=(0,), normalizer=NORMALIZER)
+    b = PlanRequest(b.start, b.goal, b.seed, CFG, snapshot_iters=(1, 3), normalizer=NORMALIZER)
     ra, rb = plan_requests(model, [a, b])
     assert sorted(ra.snapshots) == [0] and sorted(rb.snapshots) == [1, 3]
     cands, costs = rb.snapshots[3]
