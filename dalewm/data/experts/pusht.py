@@ -51,7 +51,8 @@ DEFAULT_NOISE = 0.1           # action-noise std used for data collection
 DEFAULT_PACE = 0.5            # speed of pushes and approaches, as a fraction of the lengths above
 # Half pace: at full pace the expert turned the T by a median 0.76 rad in the 24 steps between an
 # evaluation start and its goal, and the oracle planner (pose cost, the paper's CEM and 50-step budget)
-# solved only a few of those episodes; at half pace the goals lie about half as far (README, Data).
+# solved 19 of 60 of those episodes; at half pace the goals lie about half as far and it solves 48 of 60
+# (README, Data: the PushT protocol is not calibrated to the 90% it should reach yet).
 
 # The T's outline (CoG frame) as edges (start, end, outward normal); see dalewm.envs.pusht.
 _T_OUTLINE = (
