@@ -19,7 +19,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from dalewm.diagnostics.real_cost import parse_stage
 from dalewm.errors import InputError
 from orchestrator.stats import (ACROSS_SEEDS, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, Comparison,
                                 PairingError, adjust_family, compare_table, seeds_of, split_key, summarize)
@@ -142,13 +141,18 @@ def unit_array(stage, metric: str):
     return tuple(dims), values * scale
 
 
+def stage_real_cost(record: dict, stage: str) -> str | None:
+    """The real cost a stored stage was measured against (the job record's ``real_costs``), or None."""
+    return record.get("real_costs", {}).get(stage)
+
+
 def load_rows(store: ResultStore) -> list[dict]:
     """Every row of the store (see the module docstring)."""
     rows = []
     for unit, job, rec in _units(store):
         for stage_name in rec.get("stages", []):
             metrics = rec["metrics"].get(stage_name, {})
-            rc = parse_stage(stage_name)[1]
+            rc = stage_real_cost(rec, stage_name)
             stage = store.stage(job["id"], stage_name) if (job["kind"] == "train" or any(
                 m in UNIT_SOURCES for m in metrics)) else None
             if job["kind"] == "train":
@@ -270,7 +274,7 @@ def unit_samples(store: ResultStore, metric: str | None = None) -> dict[tuple, d
             if not wanted:
                 continue
             stage = store.stage(job["id"], stage_name)
-            rc = parse_stage(stage_name)[1]
+            rc = stage_real_cost(rec, stage_name)
             cost_key = [(REAL_COST_KEY, rc)] if rc is not None else []  # paper and pose never pair
             for m in wanted:
                 group = out[(unit.sweep, unit.task, unit.epoch, m)][unit.arm]

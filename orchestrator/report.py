@@ -23,9 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.query import (CompareRow, _units, by_real_cost, compare, describe_family, holm_families, unit_noun,
-                                unit_samples)
-from dalewm.diagnostics.real_cost import parse_stage
+from orchestrator.query import (CompareRow, _units, by_real_cost, compare, describe_family, holm_families,
+                                stage_real_cost, unit_noun, unit_samples)
 from orchestrator.stats import ACROSS_SEEDS, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, per_seed_means, summarize
 from orchestrator.store import ResultStore, now
 from dalewm.planning.references import REFERENCES, ROLES
@@ -379,10 +378,13 @@ def _support_section(t: Tables, store: ResultStore, sweep: str) -> list[str]:
             continue
         below = int(job["config"]["diagnostics"].get("low_support_below", 3))
         for stage_name in rec.get("stages", []):
-            diagnostic, rc = parse_stage(stage_name)
-            if diagnostic not in ("plan_real", "cem_stage"):
+            rc = stage_real_cost(rec, stage_name)
+            if rc is None:
                 continue
             stage = store.stage(job["id"], stage_name)
+            diagnostic = stage.attrs["diagnostic"]
+            if diagnostic not in ("plan_real", "cem_stage"):
+                continue
             rho = np.asarray(stage.arrays["spearman"][1], dtype=np.float64)
             distinct = np.asarray(stage.arrays["real_distinct"][1])
             labels = stage.attrs.get("stages", []) if rho.ndim == 2 else [""]

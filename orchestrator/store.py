@@ -107,6 +107,7 @@ class JobRecord:
             "provenance": self.provenance or {}, "outputs": self.outputs or {},
             "stages": [s.stage for s in stages],
             "metrics": {s.stage: {k: {"value": m.value, "n": m.n} for k, m in s.metrics.items()} for s in stages},
+            "real_costs": {s.stage: s.attrs["real_cost"] for s in stages if s.attrs.get("real_cost")},
         })
 
 

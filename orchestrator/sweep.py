@@ -505,8 +505,7 @@ def _check_units(sweep: Sweep, where: str) -> None:
         needs.append(("evaluate.episodes", trajectories_needed(n, seed),
                       f"{n} episodes for each of the evaluation seeds up to {seed}"))
     cfg = sweep.diagnostics.config(sweep.evaluate.cem if sweep.evaluate is not None else None)
-    for purpose, n in pair_sets(sweep.diagnostics.run, cfg):
-        field_name = "plan_real_pairs" if purpose == "plan_real" else "cem_pairs"
+    for purpose, field_name, n in pair_sets(sweep.diagnostics.run, cfg):
         needs.append((f"diagnostics.{field_name}", trajectories_needed(n, cfg.seed), f"{n} {purpose} pairs"))
     for task in sweep.task_list:
         episodes = dataset_value(d.episodes, task)

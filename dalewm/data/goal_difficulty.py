@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from collections.abc import Sequence
 
@@ -27,8 +26,8 @@ import numpy as np
 
 from dalewm.data.dataset import Dataset, open_dataset, split_episodes
 from dalewm.data.episodes import GOAL_OFFSET, select_start_goals
-
-SUCCESS_ANGLE = math.pi / 9  # PushT's angle tolerance (dalewm.envs.pusht.SUCCESS_ANGLE)
+from dalewm.envs.base import wrap_angle
+from dalewm.envs.pusht import SUCCESS_ANGLE
 
 
 def _agent(states: np.ndarray) -> np.ndarray:
@@ -36,7 +35,7 @@ def _agent(states: np.ndarray) -> np.ndarray:
 
 
 def _pusht(starts: np.ndarray, goals: np.ndarray, paths: np.ndarray) -> dict[str, np.ndarray]:
-    rot = np.abs((goals[:, 4] - starts[:, 4] + np.pi) % (2 * np.pi) - np.pi)
+    rot = np.abs(wrap_angle(goals[:, 4] - starts[:, 4]))
     return {"block_rotation": rot,
             "block_translation": np.linalg.norm(goals[:, 2:4] - starts[:, 2:4], axis=1),
             "agent_distance": np.linalg.norm(_agent(goals) - _agent(starts), axis=1),

@@ -26,7 +26,7 @@ from dalewm.diagnostics.outcomes import submit_outcomes
 from dalewm.diagnostics.pairs import PairSet, add_pairs
 from dalewm.diagnostics.pipeline import chunks, in_order
 from dalewm.diagnostics.ranks import distinct_counts, spearman, tie_groups
-from dalewm.diagnostics.real_cost import stage_name
+from dalewm.diagnostics.real_cost import real_cost_stage
 from dalewm.diagnostics.summary import summarize_pairs
 from dalewm.envs.real_costs import PAPER
 from dalewm.planning.cem import CEMConfig
@@ -133,7 +133,7 @@ def run_cem_stage(model: ModelAccess, real: RealWorld, normalizer: ActionNormali
 def cem_stage_result(runs: CemRuns, cfg: DiagnosticsConfig, real_cost: str = PAPER) -> StageResult:
     """StageResult ``cem_stage`` (or ``cem_stage.<real_cost>``) against one of the runs' real costs."""
     real = runs.real_costs[real_cost]
-    out = StageResult(stage_name("cem_stage", real_cost))
+    out = real_cost_stage("cem_stage", real_cost)
     add_pairs(out, runs.pairs.as_array())
     tol = cfg.real_tie_tolerance
     rho = np.stack([spearman(runs.latent_cost[s], tie_groups(real[s], tol)) for s in STAGES], 1)
@@ -147,7 +147,7 @@ def cem_stage_result(runs: CemRuns, cfg: DiagnosticsConfig, real_cost: str = PAP
         summary = summarize_pairs(rho[:, j], distinct[:, j], cfg.low_support_below)
         summaries[stage] = summary.to_dict()
         out.add_metric(f"cem_stage_spearman_{stage}", summary.mean, summary.defined)
-    out.attrs.update(stages=list(STAGES), stage_iterations=runs.iterations, summary=summaries, real_cost=real_cost,
+    out.attrs.update(stages=list(STAGES), stage_iterations=runs.iterations, summary=summaries,
                      cem=cem_config(cfg).to_dict(), stage_candidates=stage_size(cfg),
                      request_seeds=[request_seed(cfg.seed, i) for i in range(len(runs.pairs))])
     return out

@@ -24,7 +24,7 @@ import numpy as np
 
 from dalewm.diagnostics.pairs import add_pairs
 from dalewm.diagnostics.ranks import kendall_tau_a, tie_groups
-from dalewm.diagnostics.real_cost import stage_name
+from dalewm.diagnostics.real_cost import real_cost_stage
 from dalewm.envs.real_costs import PAPER
 from dalewm.results import StageResult
 
@@ -77,7 +77,7 @@ def margin_result(latent_cost: np.ndarray, real_cost: np.ndarray, pairs_array: n
     """StageResult 'margin' (or 'margin.<real cost>' for another than the paper's real cost): per-pair
     arrays and the means of p, kappa and tau_a over defined pairs."""
     check = margin_check(latent_cost, real_cost, tie_tolerance)
-    out = StageResult(stage_name("margin", real_cost_name))
+    out = real_cost_stage("margin", real_cost_name)
     add_pairs(out, pairs_array)
     for name in ("kappa", "p", "tau_a", "q", "holds"):
         out.add_array(name, ("pair",), getattr(check, name))
@@ -90,6 +90,6 @@ def margin_result(latent_cost: np.ndarray, real_cost: np.ndarray, pairs_array: n
     out.attrs.update(
         bound_holds=int(check.holds.sum()), bound_checked=int(defined.sum()),
         bound_gap_mean=float(gap.mean()) if len(gap) else float("nan"),
-        q_mean=float(check.q.mean()), real_cost=real_cost_name,
+        q_mean=float(check.q.mean()),
     )
     return out

@@ -25,7 +25,7 @@ from dalewm.diagnostics.outcomes import submit_outcomes
 from dalewm.diagnostics.pairs import PairSet, add_pairs
 from dalewm.diagnostics.pipeline import chunks, in_order
 from dalewm.diagnostics.ranks import distinct_counts, spearman, tie_groups
-from dalewm.diagnostics.real_cost import stage_name
+from dalewm.diagnostics.real_cost import real_cost_stage
 from dalewm.diagnostics.summary import summarize_pairs
 from dalewm.envs.real_costs import PAPER
 from dalewm.planning.projection import project_blocks
@@ -78,7 +78,7 @@ def plan_real_result(pop: ScoredPopulation, cfg: DiagnosticsConfig, real_cost: s
     rho = spearman(pop.latent_cost, tie_groups(real, cfg.real_tie_tolerance))
     real_distinct = distinct_counts(real, cfg.real_tie_tolerance)
     summary = summarize_pairs(rho, real_distinct, cfg.low_support_below)
-    out = StageResult(stage_name("plan_real", real_cost))
+    out = real_cost_stage("plan_real", real_cost)
     add_pairs(out, pop.pairs.as_array())
     out.add_array("spearman", ("pair",), rho)
     out.add_array("real_distinct", ("pair",), real_distinct)
@@ -86,5 +86,5 @@ def plan_real_result(pop: ScoredPopulation, cfg: DiagnosticsConfig, real_cost: s
     out.add_array("latent_cost", ("pair", "candidate"), pop.latent_cost)
     out.add_array("real_cost", ("pair", "candidate"), real)
     out.add_metric("plan_real_spearman", summary.mean, summary.defined)
-    out.attrs.update(summary=summary.to_dict(), real_cost=real_cost)
+    out.attrs.update(summary=summary.to_dict())
     return out

@@ -4,8 +4,9 @@ Why: on PushT the paper's real cost (unweighted 7-D L2, ``paper``) is mostly age
 sees the block's angle, so Plan-Real, CEM-stage and margin are also measured against the pose cost
 (``pose``; ``dalewm.envs.real_costs``). Each (diagnostic, real cost) is its own StageResult: the paper's
 keeps the diagnostic's name (``plan_real``), another real cost is ``<diagnostic>.<real cost>``
-(``plan_real.pose``), and its attrs carry ``real_cost``. Metric names stay the paper's in both, so the
-result store, queries and paired tests tell them apart by the ``real_cost`` coordinate, never by name.
+(``plan_real.pose``), and its attrs carry ``diagnostic`` and ``real_cost``. Metric names stay the
+paper's in both, so the result store, queries and paired tests tell them apart by those attributes
+(the job record keeps each stage's ``real_cost``), never by parsing the name.
 cost_range_ratio and elite_geometry use no real cost (latent costs only; real final task states) and
 are stored once.
 """
@@ -13,6 +14,7 @@ are stored once.
 from __future__ import annotations
 
 from dalewm.envs.real_costs import PAPER
+from dalewm.results import StageResult
 
 REAL_COST_DIAGNOSTICS: tuple[str, ...] = ("plan_real", "cem_stage", "margin")
 REAL_COST_METRICS: frozenset[str] = frozenset({
@@ -21,19 +23,18 @@ REAL_COST_METRICS: frozenset[str] = frozenset({
 SEPARATOR = "."
 
 
-def stage_name(diagnostic: str, real_cost: str = PAPER) -> str:
-    """The StageResult name of ``diagnostic`` measured against ``real_cost``."""
+def real_cost_stage(diagnostic: str, real_cost: str = PAPER) -> StageResult:
+    """An empty StageResult of ``diagnostic`` measured against ``real_cost``: named for it, with both as attrs."""
     if diagnostic not in REAL_COST_DIAGNOSTICS:
         raise ValueError(f"{diagnostic} is not measured against a real cost")
-    return diagnostic if real_cost == PAPER else f"{diagnostic}{SEPARATOR}{real_cost}"
+    out = StageResult(diagnostic if real_cost == PAPER else f"{diagnostic}{SEPARATOR}{real_cost}")
+    out.attrs.update(diagnostic=diagnostic, real_cost=real_cost)
+    return out
 
 
-def parse_stage(stage: str) -> tuple[str, str | None]:
-    """(diagnostic, real cost) of a stage name; real cost None for a stage that has none."""
-    base, sep, real_cost = stage.partition(SEPARATOR)
-    if base in REAL_COST_DIAGNOSTICS:
-        return base, (real_cost if sep else PAPER)
-    return stage, None
+def diagnostic_of(result: StageResult) -> tuple[str, str | None]:
+    """(diagnostic, real cost) of a diagnostic's result; real cost None for one measured without."""
+    return result.attrs.get("diagnostic", result.stage), result.attrs.get("real_cost")
 
 
 def metric_real_cost(metric: str, real_cost: str | None = None) -> str | None:

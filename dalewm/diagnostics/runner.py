@@ -30,7 +30,7 @@ from dalewm.diagnostics.margin import margin_result
 from dalewm.diagnostics.pairs import load_pairs
 from dalewm.diagnostics.plan_real import plan_real_result, score_population
 from dalewm.diagnostics.probes import probes_result, run_probes
-from dalewm.diagnostics.real_cost import parse_stage
+from dalewm.diagnostics.real_cost import diagnostic_of
 from dalewm.diagnostics.transitions import encode_rows, held_out_transitions
 from dalewm.envs import make
 from dalewm.errors import InputError
@@ -85,19 +85,20 @@ POPULATION_DIAGNOSTICS = ("plan_real", "margin", "cost_range_ratio")
 CEM_DIAGNOSTICS = ("cem_stage", "elite_geometry")
 
 
-def pair_sets(which: Sequence[str], cfg: DiagnosticsConfig) -> list[tuple[str, int]]:
-    """(selection purpose, pairs) of every pair set that ``which`` draws: one unit per trajectory each."""
+def pair_sets(which: Sequence[str], cfg: DiagnosticsConfig) -> list[tuple[str, str, int]]:
+    """(selection purpose, DiagnosticsConfig field, pairs) of every pair set that ``which`` draws: one
+    unit per trajectory each."""
     out = []
     if any(w in which for w in POPULATION_DIAGNOSTICS):
-        out.append(("plan_real", cfg.plan_real_pairs))
+        out.append(("plan_real", "plan_real_pairs", cfg.plan_real_pairs))
     if any(w in which for w in CEM_DIAGNOSTICS):
-        out.append(("cem_stage", cfg.cem_pairs))
+        out.append(("cem_stage", "cem_pairs", cfg.cem_pairs))
     return out
 
 
 def check_pair_sets(which: Sequence[str], ds: Dataset, episodes: np.ndarray, cfg: DiagnosticsConfig) -> None:
     """A ValueError saying how many trajectories exist and are needed when a pair set cannot be drawn."""
-    for purpose, n in pair_sets(which, cfg):
+    for purpose, _, n in pair_sets(which, cfg):
         select_start_goals(ds, episodes, n, cfg.seed, purpose)
 
 
@@ -162,12 +163,12 @@ def _encoding_diagnostics(which, model, subject, cfg, progress, out) -> None:
 def run_suite(which: Sequence[str], model: ModelAccess, real: RealWorld, subject: Subject,
               cfg: DiagnosticsConfig = DiagnosticsConfig(), progress: Progress | None = None) -> dict[str, StageResult]:
     """Run the ``which`` diagnostics; returns {stage name: StageResult} in canonical order (a diagnostic's
-    real costs in the task's order, ``paper`` first, under ``stage_name(diagnostic, real cost)``)."""
+    real costs in the task's order, ``paper`` first, as named by ``real_cost_stage``)."""
     which = set(check_which(which))
     out: dict[str, StageResult] = {}
-    if which & {"plan_real", "margin", "cost_range_ratio"}:
+    if which & set(POPULATION_DIAGNOSTICS):
         _population_diagnostics(which, model, real, subject, cfg, progress, out)
-    if which & {"cem_stage", "elite_geometry"}:
+    if which & set(CEM_DIAGNOSTICS):
         _cem_diagnostics(which, model, real, subject, cfg, progress, out)
     if which & {"probes", "disp_action_spearman"}:
         _encoding_diagnostics(which, model, subject, cfg, progress, out)
@@ -178,7 +179,7 @@ def run_suite(which: Sequence[str], model: ModelAccess, real: RealWorld, subject
     costs = tuple(real.real_costs)
 
     def order(stage: str) -> tuple[int, int]:
-        diagnostic, real_cost = parse_stage(stage)
+        diagnostic, real_cost = diagnostic_of(out[stage])
         return DIAGNOSTICS.index(diagnostic), costs.index(real_cost) if real_cost in costs else -1
     return {name: out[name] for name in sorted(out, key=order)}
 

@@ -323,6 +323,10 @@ def block_embedding(states: np.ndarray) -> np.ndarray:
     return np.stack([cx, cy, T_GYRATION * c, T_GYRATION * s], axis=1)
 
 
+POSE_LATENT_DIM = 6
+"""Width of ``pose_latent``: agent x, y and the T's 4-D ``block_embedding``."""
+
+
 def pose_latent(states: np.ndarray) -> np.ndarray:
     """(N, 7) -> (N, 6): agent x, y and ``block_embedding``; ``pose_latent_distance`` of two of these
     is the pose cost (the oracle planner's latent on PushT)."""

@@ -25,8 +25,8 @@ import torch
 
 from dalewm.data.normalization import NormStats
 from dalewm.envs import make, rollout_batch, task_states
-from dalewm.planning.actions import FRAMESKIP, task_normalizer
 from dalewm.envs.real_costs import PAPER, POSE, check_real_cost
+from dalewm.planning.actions import FRAMESKIP, task_normalizer
 from dalewm.planning.protocol import Observations
 
 ORACLE_COST = {"pusht": POSE}
@@ -41,8 +41,9 @@ def oracle_cost(task_name: str, cost: str | None = None) -> str:
 def oracle_latent_dim(task_name: str, cost: str | None = None) -> int:
     """The latent width of the oracle of ``task_name`` planning on ``cost`` (without building it)."""
     from dalewm.envs import task_class
+    from dalewm.envs.pusht import POSE_LATENT_DIM
 
-    return 6 if oracle_cost(task_name, cost) == POSE else int(task_class(task_name).task_state_dim)
+    return POSE_LATENT_DIM if oracle_cost(task_name, cost) == POSE else int(task_class(task_name).task_state_dim)
 
 
 class OracleWorldModel:

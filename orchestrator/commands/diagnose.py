@@ -150,11 +150,11 @@ def _clean(x):
 def as_json(results: dict) -> dict:
     """Per stage (``plan_real``, ``plan_real.pose``, ...): its diagnostic and real cost (None for a diagnostic
     without one), metrics (value, n), the pair summaries and counts, and the pairs measured."""
-    from dalewm.diagnostics.real_cost import parse_stage
+    from dalewm.diagnostics.real_cost import diagnostic_of
 
     out = {}
     for name, res in results.items():
-        diagnostic, real_cost = parse_stage(name)
+        diagnostic, real_cost = diagnostic_of(res)
         entry = {"diagnostic": diagnostic, "real_cost": real_cost,
                  "metrics": {m: {"value": v.value, "n": v.n} for m, v in res.metrics.items()}}
         for key in ("summary", "bound_holds", "bound_checked", "undefined"):
@@ -167,9 +167,9 @@ def as_json(results: dict) -> dict:
 
 
 def _note(res, metric: str) -> str:
-    from dalewm.diagnostics.real_cost import parse_stage
+    from dalewm.diagnostics.real_cost import diagnostic_of
 
-    diagnostic = parse_stage(res.stage)[0]
+    diagnostic = diagnostic_of(res)[0]
     summary = res.attrs.get("summary")
     if summary and diagnostic == "cem_stage":
         summary = summary.get(metric.rsplit("_", 1)[-1])
@@ -182,11 +182,11 @@ def _note(res, metric: str) -> str:
 
 
 def table(results: dict) -> str:
-    from dalewm.diagnostics.real_cost import parse_stage
+    from dalewm.diagnostics.real_cost import diagnostic_of
 
     rows = [("diagnostic", "real_cost", "metric", "value", "n", "")]
-    for name, res in results.items():
-        diagnostic, real_cost = parse_stage(name)
+    for res in results.values():
+        diagnostic, real_cost = diagnostic_of(res)
         for metric, m in res.metrics.items():
             value = f"{m.value:+.4f}" if math.isfinite(m.value) else "undefined"
             rows.append((diagnostic, real_cost or "-", metric, value, str(m.n), _note(res, metric)))

@@ -11,6 +11,7 @@ import zlib
 
 import numpy as np
 
+from dalewm.diagnostics.real_cost import real_cost_stage
 from dalewm.results import StageResult
 from orchestrator.store import DONE, JobRecord, ResultStore, now, provenance
 from orchestrator.sweep import expand, parse_sweep
@@ -82,7 +83,7 @@ def plan_real_stage(job, train_job, undefined: int | None = None, real_cost: str
                   + SEED_EFFECT[train_job.config["seed"]], -1, 1)
     if undefined is not None:
         rho[undefined] = np.nan
-    r = StageResult("plan_real" if not pose else "plan_real.pose", attrs={"real_cost": real_cost} if pose else {})
+    r = real_cost_stage("plan_real", real_cost)
     r.add_array("pairs", ("pair", "pair_field"), PAIRS)
     r.add_array("spearman", ("pair",), rho)
     r.add_array("real_distinct", ("pair",), np.full(len(PAIRS), 1 if job.config["task"] == "cube" else 8))
@@ -95,7 +96,7 @@ def plan_real_stage(job, train_job, undefined: int | None = None, real_cost: str
 
 def margin_stage(job, train_job, real_cost: str = "paper") -> StageResult:
     rng = _rng(train_job, 300 + 50 * (real_cost == "pose"), job.config["epoch"])
-    r = StageResult("margin" if real_cost == "paper" else f"margin.{real_cost}", attrs={"real_cost": real_cost})
+    r = real_cost_stage("margin", real_cost)
     r.add_array("pairs", ("pair", "pair_field"), PAIRS)
     for name, centre in (("p", 0.6), ("kappa", 1.0), ("tau_a", 0.3)):
         values = rng.normal(centre + _shift(train_job), 0.05, len(PAIRS))

@@ -31,7 +31,8 @@ def test_records_round_trip_and_every_array_opens_with_xarray(tmp_path):
                 assert ds[name].dims == dims
                 np.testing.assert_array_equal(ds[name].values, values)
     plan = store.stage(graph.of_kind("diagnose")[0].id, "plan_real")
-    assert plan.metrics["plan_real_spearman"].n == 5 and plan.attrs == {"settings": {"candidates": 8}}
+    assert plan.metrics["plan_real_spearman"].n == 5 and plan.attrs == {
+        "settings": {"candidates": 8}, "diagnostic": "plan_real", "real_cost": "paper"}
 
 
 def test_buffered_records_are_invisible_until_flushed_and_a_failed_write_leaves_nothing(tmp_path):
