@@ -47,6 +47,7 @@ import pymunk
 
 from dalewm.envs import render as rz
 from dalewm.envs.base import check_action, check_state, check_states, wrap_angle
+from dalewm.envs.real_costs import PAPER, POSE
 
 WORLD_SIZE = 512.0
 AGENT_RADIUS = 15.0
@@ -457,7 +458,7 @@ class PushT:
         g = check_state(self.name, goal_state, self.state_dim)
         return float(np.linalg.norm(s - g))
 
-    real_costs = ("paper", "pose")
+    real_costs = (PAPER, POSE)
     """The real costs the diagnostics measure against: the paper's 7-D L2 and the pose cost."""
 
     def pose_cost(self, state: np.ndarray, goal_state: np.ndarray) -> float:

@@ -15,6 +15,7 @@ import json
 import sys
 from pathlib import Path
 
+from dalewm.envs.real_costs import REAL_COST_NAMES
 from dalewm.errors import InputError
 from dalewm.planning.references import CONTROLLERS, REFERENCES
 
@@ -26,7 +27,7 @@ def register(sub) -> None:
     which.add_argument("--model", choices=list(REFERENCES),
                        help="a reference: 'oracle' plans with the simulator itself; 'greedy' steps straight at "
                             "the goal, 'random' takes uniform actions (model-free)")
-    p.add_argument("--oracle-cost", choices=["paper", "pose"], default=None,
+    p.add_argument("--oracle-cost", choices=list(REAL_COST_NAMES), default=None,
                    help="the real cost the oracle plans on (default: the task's; pose on PushT, paper elsewhere)")
     p.add_argument("--task", required=True)
     p.add_argument("--dataset", required=True, help="the dataset whose held-out split gives the episodes")
