@@ -62,8 +62,8 @@ from torch.utils.flop_counter import FlopCounterMode  # noqa: E402
 
 from dalewm.planning.cem import CEMConfig  # noqa: E402
 from dalewm.data.normalization import ActionNormalizer  # noqa: E402
+from dalewm.observations import Observations  # noqa: E402
 from dalewm.planning.planner import plan_requests  # noqa: E402
-from dalewm.planning.protocol import Observations  # noqa: E402
 from dalewm.planning.requests import PlanRequest  # noqa: E402
 
 

@@ -25,7 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from orchestrator.commands.sweep import execute  # noqa: E402
 from orchestrator.store import ResultStore  # noqa: E402
-from orchestrator.sweep import expand, load_sweep  # noqa: E402
+from orchestrator.job_graph import expand  # noqa: E402
+from orchestrator.sweep import load_sweep  # noqa: E402
 from workers.runtime import init_ray, shutdown_ray  # noqa: E402
 
 

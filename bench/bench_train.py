@@ -62,7 +62,7 @@ def lightning_rates(dataset: Path, preset: str, variant: str, steps: int, out: P
 def plain_rates(dataset: Path, preset: str, variant: str, steps: int) -> tuple[float, float]:
     """The same training step without Lightning: same model, batches, optimiser, schedule and clipping."""
     cfg = TrainConfig(dataset=str(dataset), out="unused", preset=preset, variant=variant)
-    mcfg, weights = cfg.model_config(), cfg.weights()
+    mcfg, weights = cfg.world_model_config(), cfg.weights()
     ds = open_dataset(dataset)
     split = split_episodes(ds.num_episodes, seed=0)
     clips = ClipDataset(ds, split.train, ds.norm_stats(split.train))

@@ -6,8 +6,9 @@ z-scored with the training split's statistics. Optimiser AdamW (preset lr, weigh
 clipping 1.0, linear warm-up + cosine per step, bf16 mixed precision on GPU and float32 on CPU.
 
 ``out`` receives ``train_config.json`` at the start, ``epoch_NNN.ckpt`` and a ``losses.csv`` row after
-every epoch, and ``train_result.json`` only when all epochs finished: its presence tells a finished
-job from an interrupted one (``read_train_result``).
+every epoch (through Lightning's logger interface; with ``logger="tensorboard"`` the same rows also go
+to TensorBoard event files under ``out/tensorboard``), and ``train_result.json`` only when all epochs
+finished: its presence tells a finished job from an interrupted one (``read_train_result``).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 import time
 import warnings
 from collections.abc import Callable
@@ -38,7 +40,7 @@ from dalewm.training.data import train_loader, val_loader
 from dalewm.training.module import NonFiniteLossError, WorldModelModule
 from dalewm.training.batchnorm import BatchNormRecalibration
 from dalewm.training.progress import ProgressFile, StderrProgressBar
-from dalewm.training.recorder import CSV_NAME, EpochRecorder
+from dalewm.training.recorder import CSV_NAME, TENSORBOARD_DIR, EpochRecorder, check_logger, epoch_loggers
 from dalewm.version import code_version
 
 RESULT_NAME = "train_result.json"
@@ -121,13 +123,16 @@ def _prepare_out(cfg: TrainConfig) -> Path:
     out = Path(cfg.out)
     if out.exists() and not out.is_dir():
         raise InputError(str(out), "out", "exists and is not a directory")
-    ours = [p for p in out.glob("*") if p.name in (RESULT_NAME, CONFIG_NAME, CSV_NAME)
+    ours = [p for p in out.glob("*") if p.name in (RESULT_NAME, CONFIG_NAME, CSV_NAME, TENSORBOARD_DIR)
             or (p.name.startswith("epoch_") and p.suffix == ".ckpt")] if out.is_dir() else []
     if ours and not cfg.overwrite:
         state = "a finished" if (out / RESULT_NAME).exists() else "an interrupted"
         raise InputError(str(out), "out", f"already holds {state} training run (set overwrite to replace it)")
     for p in ours:
-        p.unlink()
+        if p.is_dir():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
     out.mkdir(parents=True, exist_ok=True)
     if not os.access(out, os.W_OK):
         raise InputError(str(out), "out", "directory is not writable")
@@ -157,7 +162,8 @@ class _Inputs:
 
 
 def _check_inputs(cfg: TrainConfig) -> _Inputs:
-    weights, mcfg = cfg.weights(), cfg.model_config()
+    check_logger(cfg.logger)
+    weights, mcfg = cfg.weights(), cfg.world_model_config()
     ds = open_dataset(cfg.dataset)
     if ds.resolution != mcfg.resolution:
         raise InputError(cfg.dataset, "resolution",
@@ -226,7 +232,7 @@ def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, on_epoch: Callable[[dic
                                sigreg_state=sigreg.state() if sigreg is not None else None, losses=means)
 
     columns = list(module.terms) + (["val_loss_pred", "val_clips"] if val_clips is not None else [])
-    recorder = EpochRecorder(out, columns, save, on_epoch)
+    recorder = EpochRecorder(columns, save, on_epoch)
     recalibration = [BatchNormRecalibration(loader.dataset, mcfg.batch_size, cfg.bn_recalibration_batches,
                                             stream_seed(cfg.seed, "data"))] if cfg.bn_recalibration_batches else []
     torch.manual_seed(stream_seed(cfg.seed, "dropout"))  # the only draws from the global stream: dropout masks
@@ -238,7 +244,8 @@ def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, on_epoch: Callable[[dic
         trainer = L.Trainer(
             accelerator="gpu" if device == "cuda" else "cpu", devices=1, precision=precision, max_epochs=cfg.epochs,
             limit_train_batches=steps_per_epoch, limit_val_batches=cfg.max_val_steps or 1.0, num_sanity_val_steps=0,
-            gradient_clip_val=mcfg.grad_clip, gradient_clip_algorithm="norm", logger=False,
+            gradient_clip_val=mcfg.grad_clip, gradient_clip_algorithm="norm",
+            logger=epoch_loggers(out, recorder.columns, cfg.logger),
             enable_checkpointing=False, enable_model_summary=False, enable_progress_bar=cfg.progress,
             use_distributed_sampler=False,
             callbacks=([StderrProgressBar()] if cfg.progress else []) + recalibration

@@ -1,1 +1,11 @@
-"""The front door: CLI, sweeps on Ray, the Zarr result store, statistics and reports."""
+"""The front door: CLI, sweeps on Ray, the Zarr result store, statistics and reports.
+
+In Python, ``orchestrator.open_store(path).frame()`` is a store's rows as a pandas DataFrame.
+"""
+
+
+def open_store(path):
+    """A result store opened for reading: ``.frame(metric=None, **where)`` gives its rows (pandas)."""
+    from orchestrator.results_frame import open_store as _open
+
+    return _open(path)

@@ -23,7 +23,8 @@ from dalewm.errors import InputError
 from orchestrator.stats import (ACROSS_SEEDS, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, Comparison,
                                 PairingError, adjust_family, compare_table, seeds_of, split_key, summarize)
 from orchestrator.store import DONE, ResultStore
-from orchestrator.sweep import WEIGHT_NAMES, arm_label, is_reference_job
+from orchestrator.job_graph import Arm, is_reference_job
+from orchestrator.sweep import WEIGHT_NAMES
 
 COLUMNS = ("sweep", "task", "variant", "arm", "alpha", "beta", "lambda_sig", "reward_weight", "value_weight",
            "train_seed", "epoch", "eval_seed", "metric", "real_cost", "value", "n", "undefined", "stage", "preset",
@@ -92,8 +93,8 @@ def _units(store: ResultStore) -> list[tuple[Unit, dict, dict]]:
                 continue
             train = job if job["kind"] == "train" else jobs[job["config"]["train"]]
             c = train["config"]
-            weights = {k: c.get(k) for k in WEIGHT_NAMES}
-            unit = Unit(sweep["name"], c["task"], c["variant"], arm_label(c["variant"], weights), weights,
+            arm = Arm(variant=c["variant"], **{k: c[k] for k in WEIGHT_NAMES})
+            unit = Unit(sweep["name"], c["task"], c["variant"], arm.label, arm.weights,
                         int(c["seed"]), c["preset"], job["config"].get("epoch"))
             out.append((unit, job, rec))
     return out

@@ -17,10 +17,11 @@ from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 
 from dalewm.results import StageResult
-from orchestrator.store import DONE, FAILED, JobRecord, ResultStore, now, provenance
-from orchestrator.sweep import Job, JobGraph
+from orchestrator.job_graph import Job, JobGraph
+from orchestrator.store import JobRecord, JobState, ResultStore, now, provenance
 
-PENDING, RUNNING, SKIPPED, BLOCKED = "pending", "running", "skipped", "blocked"
+PENDING, RUNNING, DONE, FAILED, SKIPPED, BLOCKED = (JobState.PENDING, JobState.RUNNING, JobState.DONE, JobState.FAILED,
+                                                    JobState.SKIPPED, JobState.BLOCKED)
 
 
 @dataclass
@@ -104,8 +105,10 @@ def _headline(exc: BaseException) -> str:
 class Scheduler:
     def __init__(self, graph: JobGraph, store: ResultStore, runners: dict[str, Runner],
                  demands: Callable[[Job], Demand], capacity: Demand, *, max_threads: int = 8,
-                 reusable: Callable[[Job, dict], bool] | None = None, view=None):
+                 reusable: Callable[[Job, dict], bool] | None = None,
+                 reads_store: Callable[[Job], bool] | None = None, view=None):
         self.graph, self.store, self.runners = graph, store, runners
+        self.reads_store = reads_store or (lambda job: False)
         self.demands, self.capacity = demands, capacity
         self.max_threads = max_threads
         self.reusable = reusable or (lambda job, record: True)
@@ -166,8 +169,8 @@ class Scheduler:
                         d = self.demands(job)
                         if not self._fits(d, in_use) or len(futures) >= self.max_threads:
                             continue
-                        if job.kind == "aggregate" and self.store.pending_writes():
-                            self.store.flush()  # the aggregate reads the store
+                        if self.reads_store(job) and self.store.pending_writes():
+                            self.store.flush()  # the job reads other jobs' records
                         in_use = Demand(in_use.cpus + d.cpus, in_use.gpus + d.gpus)
                         with self.lock:
                             self.states[job.id] = RUNNING
@@ -221,7 +224,7 @@ class Scheduler:
         self.job_s[job.id] = dt
         state = DONE if error is None else FAILED
         record = JobRecord(
-            id=job.id, kind=job.kind, label=job.label, config=job.config, deps=list(job.deps), state=state,
+            id=job.id, kind=str(job.kind), label=job.label, config=job.config.to_dict(), deps=list(job.deps), state=state,
             started=started, finished=now(), duration_s=round(dt, 3), error=error,
             provenance=provenance(outcome.device if outcome else None),
             outputs=outcome.outputs if outcome else {},

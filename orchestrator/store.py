@@ -2,7 +2,7 @@
 
 Layout (see ``LAYOUT`` for the README text)::
 
-    STORE/zarr.json                      root group; attrs.format = "dalewm-results/1"
+    STORE/zarr.json                      root group; attrs.format = STORE_FORMAT ("dalewm-results/2")
     STORE/jobs/<job id>/zarr.json        one group per finished or failed job: attrs = the job record
     STORE/jobs/<job id>/<stage>/...      one group per StageResult: arrays with dimension_names,
                                          attrs.metrics {name: {value, n}}, attrs.result_attrs
@@ -28,16 +28,35 @@ import threading
 import time
 import uuid
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import zarr
 
 from dalewm.errors import InputError
 from dalewm.results import Metric, StageResult
-from orchestrator.sweep import STORE_FORMAT, JobGraph, sweep_id
+if TYPE_CHECKING:
+    from orchestrator.job_graph import JobGraph
 
-DONE, FAILED = "done", "failed"
+# Part of every job id: a new store format never reuses old results. 2: job configurations are the
+# typed configs of orchestrator.job_graph (training settings gained weight_decay and logger).
+STORE_FORMAT = "dalewm-results/2"
+
+
+class JobState(StrEnum):
+    """A job's state: in the store (done, failed) or in a running scheduler (the others)."""
+
+    PENDING = "pending"
+    RUNNING = "running"
+    DONE = "done"
+    FAILED = "failed"
+    SKIPPED = "skipped"
+    BLOCKED = "blocked"
+
+
+DONE, FAILED = JobState.DONE, JobState.FAILED
 
 
 def jsonable(obj):
@@ -331,7 +350,7 @@ class ResultStore:
         result = StageResult(stage=attrs["stage"], attrs=attrs.get("result_attrs", {}))
         for name, m in attrs.get("metrics", {}).items():
             result.metrics[name] = Metric(float("nan") if m["value"] is None else float(m["value"]), int(m["n"]))
-        for name, arr in group.arrays():
+        for name, arr in sorted(group.arrays(), key=lambda kv: kv[0]):  # zarr lists members in no fixed order
             result.arrays[name] = (tuple(arr.metadata.dimension_names or ()), np.asarray(arr[...]))
         return result
 
@@ -341,7 +360,7 @@ class ResultStore:
 
     # -- sweeps --------------------------------------------------------------------------------------
     def sweep_key(self, graph: JobGraph) -> str:
-        return f"{graph.sweep.name}__{sweep_id(graph)}"
+        return f"{graph.sweep.name}__{graph.sweep_id()}"
 
     def write_sweep(self, graph: JobGraph, definition: dict, source: str) -> str:
         """Record the sweep's definition and job list (before any job runs, so status sees pending jobs)."""
@@ -353,7 +372,7 @@ class ResultStore:
         group = zarr.open_group(str(path), mode="a")
         runs.append({"started": now(), "pid": os.getpid()})
         group.attrs.update(jsonable({
-            "record": "sweep", "format": STORE_FORMAT, "name": graph.sweep.name, "sweep_id": sweep_id(graph),
+            "record": "sweep", "format": STORE_FORMAT, "name": graph.sweep.name, "sweep_id": graph.sweep_id(),
             "source": source, "definition": definition, "baseline": graph.sweep.baseline,
             "jobs": [j.to_dict() for j in graph.jobs], "runs": runs, "updated": now(),
         }))

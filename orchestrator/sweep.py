@@ -1,39 +1,34 @@
-"""Sweep files: the typed YAML schema, its validation, expansion into a job graph, and job identity.
+"""Sweep files: the typed schema, loading and validation (one InputError naming file, field and reason).
 
 A sweep file names a task (or tasks), a model preset, how to collect each task's dataset, the variants
-with their parameter grids, training seeds and epochs, which checkpoints to evaluate, the online
-evaluation and the diagnostics with their sizes, resources and the baseline variant. ``load_sweep``
-turns the file into a ``Sweep`` (or one InputError naming file, field and reason) and ``expand`` turns
-a sweep into jobs: collect -> train -> (evaluate, diagnose) per chosen checkpoint -> aggregate, plus one
-evaluate job per (dataset, reference) for the references of ``evaluate.references`` (the oracle and the
-model-free floors of ``dalewm.planning.references``), which need no training.
-
-A job's id is the hash of its resolved configuration (every field that changes its numbers, the ids
-of the jobs it consumes and the store format), never of resources or the sweep's name, so a re-run
-finds its finished jobs and a changed configuration gets new ids instead of mixing results.
+with their parameter grids, training, the online evaluation, the diagnostics and the resources. Its
+sections are dalewm's own configurations: ``train`` is ``dalewm.training.config.TrainSettings`` (plus
+the training seeds and the checkpoints to evaluate), ``evaluate`` is
+``dalewm.planning.evaluation.EvaluationConfig`` with its ``CEMConfig`` (plus the references) and
+``diagnostics`` is ``dalewm.diagnostics.config.DiagnosticsConfig`` (plus the diagnostics to run), so a
+new field of those configs is a sweep key without an edit here. ``sweep_json_schema()`` is the JSON
+Schema of the file (``orchestrator sweep --schema``). ``orchestrator.job_graph.expand`` turns a sweep
+into jobs.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import itertools
-import json
-import re
-import types
-from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Union, get_args, get_origin, get_type_hints
+from typing import Any, Literal
 
 import yaml
+from pydantic import Field, NonNegativeInt, PositiveFloat, PositiveInt, ValidationError, model_validator
 
+from dalewm.config import Config
 from dalewm.diagnostics.config import DIAGNOSTICS, DiagnosticsConfig
-from dalewm.errors import InputError
+from dalewm.envs import TASK_NAMES
+from dalewm.errors import InputError, input_error
 from dalewm.model.config import PRESETS, VARIANTS, resolve_weights
 from dalewm.planning.cem import CEMConfig
+from dalewm.planning.evaluation import EvaluationConfig
 from dalewm.planning.references import REFERENCES, ROLES
-
-STORE_FORMAT = "dalewm-results/1"   # part of every job id: a new store format never reuses old results
+from dalewm.training.config import TrainSettings
 
 # SPEC section 5 (dalewm.model.config.VARIANTS): every weight is passed explicitly to training, so a
 # job's id states the objective it trains with. Only these three can be swept.
@@ -44,247 +39,170 @@ VARIANT_WEIGHTS: dict[str, dict[str, float]] = {name: w.to_dict() for name, w in
 # SPEC section 4: who collects each task's data.
 DEFAULT_POLICY = {"pusht": "expert", "tworoom": "expert", "reacher": "random", "cube": "expert"}
 
-DIAGNOSTIC_NAMES = DIAGNOSTICS
 # diagnostics settings that default to the online planner's (evaluate.cem) when the file leaves them out
-CEM_SHARED = {"samples": "samples", "iterations": "iterations", "elites": "elites", "var_scale": "var_scale",
-              "horizon": "horizon"}
+CEM_SHARED = ("samples", "iterations", "elites", "var_scale", "horizon")
 
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
 
-
-def doc(text: str, default: Any = dataclasses.MISSING, factory: Any = dataclasses.MISSING):
-    """A dataclass field with its documentation (shown by ``describe_schema``)."""
-    if factory is not dataclasses.MISSING:
-        return field(default_factory=factory, metadata={"doc": text})
-    if default is dataclasses.MISSING:
-        return field(metadata={"doc": text})
-    return field(default=default, metadata={"doc": text})
+Task = Literal[TASK_NAMES]
+Grid = dict[Literal[SWEEPABLE], float | list[float]]
 
 
-# ---------------------------------------------------------------------------------------------------
-# Schema
-# ---------------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class DatasetSpec:
+class DatasetSection(Config):
     """How each task's dataset is collected (SPEC section 4). Scalars or {task: value} mappings."""
 
-    episodes: Union[int, dict[str, int]] = doc("episodes to collect (per task with a mapping)")
-    policy: Union[str, dict[str, str], None] = doc(
-        "collecting policy; default per task: pusht/cube expert, tworoom (noisy) expert, reacher random", None)
-    resolution: Union[int, None] = doc("frame size in pixels; default: the model preset's resolution", None)
-    seed: int = doc("dataset seed (every episode's seed derives from it)", 0)
-    max_steps: Union[int, dict[str, int], None] = doc("episode step limit; default: the policy's", None)
-    split_seed: int = doc("seed of the train/validation split (training and evaluation share it)", 0)
+    episodes: PositiveInt | dict[Task, PositiveInt]
+    """episodes to collect (per task with a mapping)"""
+    policy: str | dict[Task, str] | None = None
+    """collecting policy; default per task: pusht/cube expert, tworoom (noisy) expert, reacher random"""
+    resolution: PositiveInt | None = None
+    """frame size in pixels; default: the model preset's resolution"""
+    seed: NonNegativeInt = 0
+    """dataset seed (every episode's seed derives from it)"""
+    max_steps: PositiveInt | dict[Task, PositiveInt] | None = None
+    """episode step limit; default: the policy's"""
+    split_seed: NonNegativeInt = 0
+    """seed of the train/validation split (training and evaluation share it)"""
 
 
-@dataclass(frozen=True)
-class TrainSpec:
-    """Training jobs: one per variant x parameter setting x training seed."""
+class TrainSection(TrainSettings):
+    """Training jobs, one per variant x parameter setting x training seed: TrainSettings, plus these."""
 
-    seeds: list[int] = doc("training seeds (randomness is matched across variants per seed)", factory=lambda: [0])
-    epochs: int = doc("training epochs (one checkpoint per epoch)", 1)
-    checkpoints: Union[str, list[int]] = doc("epochs to evaluate: 'last', 'all' or a list of epochs", "last")
-    lr: Union[float, None] = doc("learning rate; default: the preset's", None)
-    batch_size: Union[int, None] = doc("batch size; default: the preset's", None)
-    max_steps_per_epoch: Union[int, None] = doc("cap on optimizer steps per epoch; default: a full epoch", None)
-    max_val_steps: Union[int, None] = doc("cap on validation batches per epoch; default: the whole split", None)
-    schedule_epochs: Union[int, None] = doc("length of the warm-up + cosine schedule in epochs (e.g. 100 while "
-                                            "training 10, as the paper's learning curves); default: epochs", None)
-    bn_recalibration_batches: int = doc("training batches over which BatchNorm statistics are recomputed before "
-                                        "each checkpoint (0: keep training's running averages)", 32)
+    seeds: list[NonNegativeInt] = Field(default_factory=lambda: [0], min_length=1)
+    """training seeds (randomness is matched across variants per seed)"""
+    checkpoints: Literal["last", "all"] | list[PositiveInt] = "last"
+    """epochs to evaluate: 'last', 'all' or a list of epochs"""
+
+    @model_validator(mode="after")
+    def _check_section(self):
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ValueError("seeds: lists a seed twice")
+        if isinstance(self.checkpoints, list):
+            if not self.checkpoints:
+                raise ValueError("checkpoints: must list at least one epoch")
+            for e in self.checkpoints:
+                if not 1 <= e <= self.epochs:
+                    raise ValueError(f"checkpoints: epoch {e} outside 1..{self.epochs}")
+        return self
+
+    def settings(self) -> TrainSettings:
+        """The TrainSettings part (what a training job carries)."""
+        return TrainSettings(**{k: getattr(self, k) for k in TrainSettings.model_fields})
+
+    def checkpoint_epochs(self) -> list[int]:
+        if self.checkpoints == "last":
+            return [self.epochs]
+        if self.checkpoints == "all":
+            return list(range(1, self.epochs + 1))
+        return sorted(set(self.checkpoints))
 
 
-@dataclass(frozen=True)
-class EvaluateSpec:
-    """Online closed-loop MPC evaluation (SPEC section 7)."""
+class EvaluateSection(EvaluationConfig):
+    """Online closed-loop MPC evaluation (SPEC section 7): EvaluationConfig, plus the references."""
 
-    episodes: int = doc("episodes per evaluation seed", 50)
-    seeds: list[int] = doc("evaluation seeds", factory=lambda: [0, 1, 2])
-    budget: int = doc("raw environment steps per episode", 50)
-    cem: CEMConfig = doc("the planner: dalewm.planning.cem.CEMConfig fields (samples, iterations, elites, "
-                         "var_scale, horizon, receding_horizon, keep_mean)", factory=CEMConfig)
-    references: list[str] = doc(
-        "references evaluated once per dataset on the same episodes, of: "
-        + ", ".join(f"{r} ({ROLES[r]})" for r in REFERENCES) + "; [] turns them off", factory=lambda: list(REFERENCES))
+    references: list[Literal[REFERENCES]] = Field(
+        default_factory=lambda: list(REFERENCES),
+        description="references evaluated once per dataset on the same episodes, of: "
+                    + ", ".join(f"{r} ({ROLES[r]})" for r in REFERENCES) + "; [] turns them off")
+
+    @model_validator(mode="after")
+    def _check_references(self):
+        if len(set(self.references)) != len(self.references):
+            raise ValueError("references: names a reference twice")
+        return self
+
+    def evaluation(self) -> EvaluationConfig:
+        return EvaluationConfig(**{k: getattr(self, k) for k in EvaluationConfig.model_fields})
 
 
-@dataclass(frozen=True)
-class DiagnosticsSpec:
-    """Which diagnostics run on every evaluated checkpoint, and their sizes.
+class DiagnosticsSection(DiagnosticsConfig):
+    """Which diagnostics run on every evaluated checkpoint (``run``), and their DiagnosticsConfig sizes;
+    the CEM settings (samples, iterations, elites, var_scale, horizon) default to ``evaluate.cem``."""
 
-    Besides ``run``, every field of ``dalewm.diagnostics.config.DiagnosticsConfig`` may be given
-    (plan_real_pairs, candidates, cem_pairs, stage_candidates, probe_max_transitions, ...); the CEM
-    settings (samples, iterations, elites, var_scale, horizon) default to ``evaluate.cem``.
-    """
+    run: list[Literal[DIAGNOSTICS]] = Field(default_factory=list)
+    """diagnostics to run (an empty list: none)"""
 
-    run: list[str] = doc(f"diagnostics to run, of: {', '.join(DIAGNOSTICS)}", factory=list)
-    settings: dict[str, Any] = doc("DiagnosticsConfig fields given in the file (validated)", factory=dict)
+    @model_validator(mode="after")
+    def _check_run(self):
+        if len(set(self.run)) != len(self.run):
+            raise ValueError("run: names a diagnostic twice")
+        return self
 
-    def config(self, cem: "CEMConfig | None") -> DiagnosticsConfig:
+    def config(self, cem: CEMConfig | None) -> DiagnosticsConfig:
         """The resolved DiagnosticsConfig: the file's settings over the online CEM's over the defaults."""
-        values = {}
-        if cem is not None:
-            values.update({k: getattr(cem, v) for k, v in CEM_SHARED.items()})
-        values.update(self.settings)
+        values = {k: getattr(cem, k) for k in CEM_SHARED} if cem is not None else {}
+        values.update({k: getattr(self, k) for k in self.model_fields_set if k != "run"})
         return DiagnosticsConfig(**values)
 
 
-@dataclass(frozen=True)
-class ResourcesSpec:
+class ResourcesSection(Config):
     """What jobs ask Ray for. Never part of a job's identity: results do not depend on it."""
 
-    sim_workers: int = doc("CPU simulation workers per evaluation / diagnosis / collection", 2)
-    train_cpus: int = doc("CPUs per training job", 1)
-    gpus_per_train: float = doc("GPUs per training job (ignored where the cluster has none)", 1.0)
-    model_server_gpus: float = doc("GPUs for the model server of an evaluation (ignored without GPUs)", 0.5)
+    sim_workers: PositiveInt = 2
+    """CPU simulation workers per evaluation / diagnosis / collection"""
+    train_cpus: PositiveInt = 1
+    """CPUs per training job"""
+    gpus_per_train: float = Field(1.0, ge=0)
+    """GPUs per training job (ignored where the cluster has none)"""
+    model_server_gpus: float = Field(0.5, ge=0)
+    """GPUs for the model server of an evaluation (ignored without GPUs)"""
 
 
-@dataclass(frozen=True)
-class Sweep:
+class Sweep(Config):
     """One sweep file."""
 
-    name: str = doc("sweep name (letters, digits, _ . -): rows of the result store carry it")
-    variants: dict[str, Union[dict[str, Any], None]] = doc(
-        "variant -> parameter grid, e.g. {dalewm: {beta: [0.03, 0.1, 0.3]}}; lists are crossed")
-    dataset: DatasetSpec = doc("dataset collection per task")
-    task: Union[str, None] = doc("the task (pusht, tworoom, reacher, cube)", None)
-    tasks: Union[list[str], None] = doc("several tasks (cross-environment sweeps); instead of task", None)
-    preset: str = doc("model preset: paper, small or tiny", "paper")
-    baseline: str = doc("variant the paired statistics compare against", "lewm")
-    description: str = doc("free text", "")
-    train: TrainSpec = doc("training", factory=TrainSpec)
-    evaluate: Union[EvaluateSpec, None] = doc("online evaluation (null: none)", factory=EvaluateSpec)
-    diagnostics: DiagnosticsSpec = doc("offline diagnostics", factory=DiagnosticsSpec)
-    resources: ResourcesSpec = doc("Ray resources", factory=ResourcesSpec)
+    name: str = Field(pattern=NAME_PATTERN)
+    """sweep name (letters, digits, _ . -; at most 64): rows of the result store carry it"""
+    variants: dict[Literal[tuple(VARIANTS)], Grid | None] = Field(min_length=1)
+    """variant -> parameter grid, e.g. {dalewm: {beta: [0.03, 0.1, 0.3]}}; lists are crossed"""
+    dataset: DatasetSection
+    """dataset collection per task"""
+    task: Task | None = None
+    """the task (pusht, tworoom, reacher, cube)"""
+    tasks: list[Task] | None = None
+    """several tasks (cross-environment sweeps); instead of task"""
+    preset: Literal[tuple(PRESETS)] = "paper"
+    """model preset: paper, small or tiny"""
+    baseline: str = "lewm"
+    """variant the paired statistics compare against"""
+    description: str = ""
+    """free text"""
+    train: TrainSection = Field(default_factory=TrainSection)
+    """training"""
+    evaluate: EvaluateSection | None = Field(default_factory=EvaluateSection)
+    """online evaluation (null: none)"""
+    diagnostics: DiagnosticsSection = Field(default_factory=DiagnosticsSection)
+    """offline diagnostics"""
+    resources: ResourcesSection = Field(default_factory=ResourcesSection)
+    """Ray resources"""
 
     @property
     def task_list(self) -> list[str]:
         return list(self.tasks) if self.tasks else [self.task]
+
+    @property
+    def online_cem(self) -> CEMConfig | None:
+        return self.evaluate.cem if self.evaluate is not None else None
+
+    def diagnostics_config(self) -> DiagnosticsConfig:
+        return self.diagnostics.config(self.online_cem)
+
+
+def sweep_json_schema() -> dict:
+    """The JSON Schema of a sweep file (editors complete and check sweep files with it)."""
+    schema = Sweep.model_json_schema()
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["title"] = "dalewm sweep file"
+    return schema
 
 
 # ---------------------------------------------------------------------------------------------------
 # Loading and validation
 # ---------------------------------------------------------------------------------------------------
 
-def _type_name(tp) -> str:
-    origin = get_origin(tp)
-    if origin is Union or origin is types.UnionType:
-        return " or ".join(_type_name(a) for a in get_args(tp))
-    if origin is list:
-        return f"a list of {_type_name(get_args(tp)[0])}"
-    if origin is dict:
-        return f"a mapping to {_type_name(get_args(tp)[1])}"
-    if tp is type(None):
-        return "null"
-    if dataclasses.is_dataclass(tp):
-        return "a mapping"
-    return {int: "an integer", float: "a number", str: "a string", bool: "true/false"}.get(tp, str(tp))
-
-
-class _Mismatch(Exception):
-    pass
-
-
-def _convert(value, tp, where: str, path: str):
-    """``value`` as type ``tp``; raises _Mismatch (try the next alternative) or InputError."""
-    origin = get_origin(tp)
-    if origin is Union or origin is types.UnionType:
-        args = get_args(tp)
-        if value is None:
-            if type(None) in args:
-                return None
-            raise _Mismatch
-        for arg in args:
-            if arg is type(None):
-                continue
-            try:
-                return _convert(value, arg, where, path)
-            except _Mismatch:
-                continue
-        raise InputError(where, path, f"must be {_type_name(tp)}, got {value!r}")
-    if tp is type(None):
-        if value is None:
-            return None
-        raise _Mismatch
-    if dataclasses.is_dataclass(tp):
-        if value is None:
-            value = {}
-        if not isinstance(value, dict):
-            raise _Mismatch
-        return _build(tp, value, where, path)
-    if origin is list:
-        if not isinstance(value, list):
-            raise _Mismatch
-        (item,) = get_args(tp)
-        return [_strict(v, item, where, f"{path}[{i}]") for i, v in enumerate(value)]
-    if origin is dict:
-        if not isinstance(value, dict):
-            raise _Mismatch
-        _, item = get_args(tp)
-        return {str(k): _strict(v, item, where, f"{path}.{k}") for k, v in value.items()}
-    if tp is Any:
-        return value
-    if tp is bool:
-        if isinstance(value, bool):
-            return value
-        raise _Mismatch
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise _Mismatch
-        if value < 0:
-            raise InputError(where, path, f"must not be negative, got {value}")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise _Mismatch
-        if value != value or value in (float("inf"), float("-inf")):
-            raise InputError(where, path, f"must be a finite number, got {value}")
-        if value < 0:
-            raise InputError(where, path, f"must not be negative, got {value}")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise _Mismatch
-        return value
-    raise TypeError(f"unsupported schema type {tp!r} at {path}")
-
-
-def _strict(value, tp, where: str, path: str):
-    try:
-        return _convert(value, tp, where, path)
-    except _Mismatch:
-        raise InputError(where, path, f"must be {_type_name(tp)}, got {value!r}") from None
-
-
-def _build(cls, data: dict, where: str, prefix: str):
-    hints = get_type_hints(cls)
-    known = {f.name: f for f in fields(cls)}
-    for key in data:
-        if key not in known:
-            raise InputError(where, _join(prefix, str(key)), f"unknown key; known: {', '.join(known)}")
-    kwargs = {}
-    for name, f in known.items():
-        path = _join(prefix, name)
-        if name in data:
-            kwargs[name] = _strict(data[name], hints[name], where, path)
-        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            raise InputError(where, path, "required key is missing")
-    try:
-        return cls(**kwargs)
-    except ValueError as exc:
-        if isinstance(exc, InputError):
-            raise
-        raise InputError(where, prefix, str(exc)) from None
-
-
-def _join(prefix: str, name: str) -> str:
-    return f"{prefix}.{name}" if prefix else name
-
-
 def _implemented_tasks() -> dict[str, str | None]:
     """task name -> None if it can be built here, else why not."""
-    from dalewm.envs import TASK_NAMES, task_class
+    from dalewm.envs import task_class
 
     out = {}
     for name in TASK_NAMES:
@@ -307,26 +225,21 @@ def preset_names() -> tuple[str, ...]:
     return tuple(PRESETS)
 
 
-def _diagnostics_section(data: dict, where: str) -> dict:
-    """The flat YAML ``diagnostics`` mapping as {run, settings}, settings checked against DiagnosticsConfig."""
-    section = data.get("diagnostics")
-    if section is None:
-        return data
-    if not isinstance(section, dict):
-        raise InputError(where, "diagnostics", f"must be a mapping, got {section!r}")
-    rest = {k: v for k, v in section.items() if k != "run"}
-    _build(DiagnosticsConfig, rest, where, "diagnostics")  # unknown keys, types and ranges
-    return {**data, "diagnostics": {"run": section.get("run", []), "settings": rest}}
-
-
 def parse_sweep(data: Any, where: str, preset_override: str | None = None) -> Sweep:
     """Validate a parsed YAML document; ``preset_override`` (``--preset``) replaces the preset and the
     sizes it implies (the dataset resolution)."""
     if not isinstance(data, dict):
         raise InputError(where, "", "a sweep file must be a YAML mapping")
-    sweep: Sweep = _build(Sweep, _diagnostics_section(data, where), where, "")
-    if not _NAME.match(sweep.name):
-        raise InputError(where, "name", f"{sweep.name!r}: use letters, digits, '_', '.', '-' (at most 64)")
+    if preset_override is not None:
+        if preset_override not in PRESETS:
+            raise InputError("--preset", preset_override, f"unknown preset; known: {', '.join(PRESETS)}")
+        data = {**data, "preset": preset_override}
+        if isinstance(data.get("dataset"), dict):
+            data["dataset"] = {k: v for k, v in data["dataset"].items() if k != "resolution"}
+    try:
+        sweep = Sweep.model_validate(data, strict=True)
+    except ValidationError as exc:
+        raise input_error(where, exc, model=Sweep) from None
     if (sweep.task is None) == (sweep.tasks is None):
         raise InputError(where, "task", "give exactly one of 'task' and 'tasks'")
     tasks = sweep.task_list
@@ -336,89 +249,56 @@ def parse_sweep(data: Any, where: str, preset_override: str | None = None) -> Sw
         raise InputError(where, "tasks", "names a task twice")
     status = _implemented_tasks()
     for t in tasks:
-        key = "task" if sweep.task is not None else "tasks"
-        if t not in status:
-            raise InputError(where, key, f"unknown task {t!r}; known: {', '.join(status)}")
         if status[t] is not None:
-            raise InputError(where, key, f"task {t!r} {status[t]}")
-    if preset_override is not None:
-        sweep = dataclasses.replace(sweep, preset=preset_override,
-                                    dataset=dataclasses.replace(sweep.dataset, resolution=None))
-    _check_preset(sweep, where, "--preset" if preset_override is not None else "preset")
+            raise InputError(where, "task" if sweep.task is not None else "tasks", f"task {t!r} {status[t]}")
     _check_dataset(sweep, where)
     _check_variants(sweep, where)
-    _check_train(sweep, where)
-    _check_evaluate(sweep, where)
-    _check_diagnostics(sweep, where)
+    try:
+        sweep.diagnostics_config()
+    except ValidationError as exc:
+        raise input_error(where, exc, prefix="diagnostics") from None
     _check_units(sweep, where)
-    if sweep.resources.sim_workers < 1:
-        raise InputError(where, "resources.sim_workers", "must be at least 1")
-    if sweep.resources.train_cpus < 1:
-        raise InputError(where, "resources.train_cpus", "must be at least 1")
     return sweep
 
 
-def _check_preset(sweep: Sweep, where: str, key: str) -> None:
-    names = preset_names()
-    if sweep.preset not in names:
-        raise InputError(where if key == "preset" else "--preset", key,
-                         f"unknown preset {sweep.preset!r}; known: {', '.join(names)}")
-
-
-def _per_task(value, tasks: list[str], where: str, path: str) -> None:
+def _per_task(value, tasks: list[str], where: str, path: str, complete: bool) -> None:
     if isinstance(value, dict):
         for t in value:
             if t not in tasks:
                 raise InputError(where, f"{path}.{t}", f"not a task of this sweep ({', '.join(tasks)})")
         missing = [t for t in tasks if t not in value]
-        if missing and path != "dataset.max_steps" and path != "dataset.policy":
+        if missing and complete:
             raise InputError(where, path, f"no value for task(s) {', '.join(missing)}")
 
 
 def _check_dataset(sweep: Sweep, where: str) -> None:
+    from dalewm.data.experts import POLICIES, known_policies
+
     d, tasks = sweep.dataset, sweep.task_list
-    for name in ("episodes", "policy", "max_steps"):
-        _per_task(getattr(d, name), tasks, where, f"dataset.{name}")
+    _per_task(d.episodes, tasks, where, "dataset.episodes", complete=True)
+    _per_task(d.policy, tasks, where, "dataset.policy", complete=False)
+    _per_task(d.max_steps, tasks, where, "dataset.max_steps", complete=False)
     for t in tasks:
         if dataset_value(d.episodes, t) < 2:
             raise InputError(where, "dataset.episodes", "must be at least 2 (a train/validation split needs two)")
-        ms = dataset_value(d.max_steps, t)
-        if ms is not None and ms < 1:
-            raise InputError(where, "dataset.max_steps", "must be at least 1")
         policy = dataset_value(d.policy, t) or DEFAULT_POLICY[t]
-        try:
-            from dalewm.data.experts import make_policy
-
-            make_policy(t, policy, 0)
-        except ImportError as exc:
-            raise InputError(where, "dataset.policy", f"no policy registry in this checkout ({exc})") from None
-        except ValueError as exc:
-            raise InputError(where, "dataset.policy", str(exc)) from exc
+        if (t, policy) not in POLICIES:
+            raise InputError(where, "dataset.policy", f"unknown policy {policy!r} for task {t!r}; "
+                                                      f"known task/policy pairs: {', '.join(known_policies())}")
     if d.resolution is not None and d.resolution != preset_resolution(sweep.preset):
         raise InputError(where, "dataset.resolution", f"{d.resolution} px, but preset {sweep.preset} trains on "
                                                       f"{preset_resolution(sweep.preset)} px (leave it out)")
 
 
 def _check_variants(sweep: Sweep, where: str) -> None:
-    if not sweep.variants:
-        raise InputError(where, "variants", "must name at least one variant")
     for name, grid in sweep.variants.items():
         path = f"variants.{name}"
-        if name not in VARIANT_WEIGHTS:
-            raise InputError(where, path, f"unknown variant; known: {', '.join(VARIANT_WEIGHTS)}")
-        if grid is None:
-            continue
-        if not isinstance(grid, dict):
-            raise InputError(where, path, "must be a mapping of parameter -> value or list of values")
-        for key, values in grid.items():
-            if key not in SWEEPABLE:
-                raise InputError(where, f"{path}.{key}", f"unknown parameter; known: {', '.join(SWEEPABLE)}")
+        for key, values in (grid or {}).items():
             vals = values if isinstance(values, list) else [values]
             if not vals:
                 raise InputError(where, f"{path}.{key}", "an empty list of values")
             for i, v in enumerate(vals):
                 sub = f"{path}.{key}" + (f"[{i}]" if isinstance(values, list) else "")
-                _strict(v, float, where, sub)
                 try:
                     resolve_weights(name, **{key: float(v)}, where=where)
                 except InputError as exc:
@@ -431,62 +311,6 @@ def _check_variants(sweep: Sweep, where: str) -> None:
         raise InputError(where, "baseline", f"{sweep.baseline!r} is not one of the sweep's variants")
     if len(variant_settings(sweep.baseline, sweep.variants[sweep.baseline])) != 1:
         raise InputError(where, "baseline", "the baseline variant must have a single parameter setting")
-
-
-def _check_train(sweep: Sweep, where: str) -> None:
-    t = sweep.train
-    if not t.seeds:
-        raise InputError(where, "train.seeds", "must list at least one seed")
-    if len(set(t.seeds)) != len(t.seeds):
-        raise InputError(where, "train.seeds", "lists a seed twice")
-    if t.epochs < 1:
-        raise InputError(where, "train.epochs", "must be at least 1")
-    if isinstance(t.checkpoints, str):
-        if t.checkpoints not in ("last", "all"):
-            raise InputError(where, "train.checkpoints", "must be 'last', 'all' or a list of epochs")
-    else:
-        if not t.checkpoints:
-            raise InputError(where, "train.checkpoints", "must list at least one epoch")
-        for e in t.checkpoints:
-            if not 1 <= e <= t.epochs:
-                raise InputError(where, "train.checkpoints", f"epoch {e} outside 1..{t.epochs}")
-    for name in ("batch_size", "max_steps_per_epoch"):
-        if getattr(t, name) is not None and getattr(t, name) < 1:
-            raise InputError(where, f"train.{name}", "must be at least 1")
-    if t.lr is not None and t.lr <= 0:
-        raise InputError(where, "train.lr", "must be positive")
-    if t.schedule_epochs is not None and t.schedule_epochs < t.epochs:
-        raise InputError(where, "train.schedule_epochs", f"must be at least epochs ({t.epochs})")
-
-
-def _check_evaluate(sweep: Sweep, where: str) -> None:
-    e = sweep.evaluate
-    if e is None:
-        return
-    for name in ("episodes", "budget"):
-        if getattr(e, name) < 1:
-            raise InputError(where, f"evaluate.{name}", "must be at least 1")
-    if not e.seeds or len(set(e.seeds)) != len(e.seeds):
-        raise InputError(where, "evaluate.seeds", "must list distinct seeds")
-    for i, name in enumerate(e.references):
-        if name not in REFERENCES:
-            raise InputError(where, f"evaluate.references[{i}]",
-                             f"unknown reference {name!r}; known: {', '.join(REFERENCES)}")
-    if len(set(e.references)) != len(e.references):
-        raise InputError(where, "evaluate.references", "names a reference twice")
-
-
-def _check_diagnostics(sweep: Sweep, where: str) -> None:
-    d = sweep.diagnostics
-    for i, name in enumerate(d.run):
-        if name not in DIAGNOSTICS:
-            raise InputError(where, f"diagnostics.run[{i}]", f"unknown diagnostic {name!r}; known: {', '.join(DIAGNOSTICS)}")
-    if len(set(d.run)) != len(d.run):
-        raise InputError(where, "diagnostics.run", "names a diagnostic twice")
-    try:
-        d.config(sweep.evaluate.cem if sweep.evaluate is not None else None)
-    except ValueError as exc:
-        raise InputError(where, "diagnostics", str(exc)) from None
 
 
 def _check_units(sweep: Sweep, where: str) -> None:
@@ -504,7 +328,7 @@ def _check_units(sweep: Sweep, where: str) -> None:
         n, seed = sweep.evaluate.episodes, max(sweep.evaluate.seeds)
         needs.append(("evaluate.episodes", trajectories_needed(n, seed),
                       f"{n} episodes for each of the evaluation seeds up to {seed}"))
-    cfg = sweep.diagnostics.config(sweep.evaluate.cem if sweep.evaluate is not None else None)
+    cfg = sweep.diagnostics_config()
     for purpose, field_name, n in pair_sets(sweep.diagnostics.run, cfg):
         needs.append((f"diagnostics.{field_name}", trajectories_needed(n, cfg.seed), f"{n} {purpose} pairs"))
     for task in sweep.task_list:
@@ -551,176 +375,3 @@ def variant_settings(variant: str, grid: dict | None) -> list[dict[str, float | 
         point.update({k: float(v) for k, v in zip(keys, combo)})
         out.append(point)
     return out
-
-
-# ---------------------------------------------------------------------------------------------------
-# Expansion and identity
-# ---------------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class Job:
-    """A node of the job graph: its kind, resolved configuration, id and the ids it consumes."""
-
-    kind: str                    # collect | train | evaluate | diagnose | aggregate
-    config: dict                 # resolved configuration (JSON-able); what the id hashes
-    deps: tuple[str, ...]        # upstream job ids
-    id: str
-    label: str                   # short human description for tables and the status view
-
-    def to_dict(self) -> dict:
-        return {"kind": self.kind, "config": self.config, "deps": list(self.deps), "id": self.id,
-                "label": self.label}
-
-
-def canonical_json(obj) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
-
-
-def job_id(kind: str, config: dict, deps: tuple[str, ...]) -> str:
-    """``<kind>-<16 hex>``: sha256 of the store format, the kind, the resolved config and upstream ids."""
-    payload = canonical_json({"format": STORE_FORMAT, "kind": kind, "config": config, "deps": sorted(deps)})
-    return f"{kind}-{hashlib.sha256(payload.encode()).hexdigest()[:16]}"
-
-
-def _make(kind: str, config: dict, deps: tuple[str, ...], label: str) -> Job:
-    return Job(kind, config, deps, job_id(kind, config, deps), label)
-
-
-def checkpoint_epochs(train: TrainSpec) -> list[int]:
-    if train.checkpoints == "last":
-        return [train.epochs]
-    if train.checkpoints == "all":
-        return list(range(1, train.epochs + 1))
-    return sorted(set(train.checkpoints))
-
-
-def arm_label(variant: str, weights: dict) -> str:
-    """``variant`` or ``variant(beta=0.03)``: the weights that differ from the variant's defaults."""
-    base = VARIANT_WEIGHTS[variant]
-    diff = [f"{k}={weights[k]:g}" for k in WEIGHT_NAMES
-            if weights.get(k) is not None and float(weights[k]) != float(base[k])]
-    return f"{variant}({','.join(diff)})" if diff else variant
-
-
-@dataclass(frozen=True)
-class JobGraph:
-    """The jobs of one sweep in dependency order (every job after the jobs it consumes)."""
-
-    sweep: Sweep
-    jobs: tuple[Job, ...]
-    resolutions: dict[str, int]
-
-    def by_id(self) -> dict[str, Job]:
-        return {j.id: j for j in self.jobs}
-
-    def of_kind(self, kind: str) -> list[Job]:
-        return [j for j in self.jobs if j.kind == kind]
-
-
-def expand(sweep: Sweep) -> JobGraph:
-    """collect (per task) -> train (variant x setting x seed) -> evaluate / diagnose (per checkpoint)
-    -> aggregate (the sweep's paired statistics and report); and per task one evaluate job per
-    reference, on the collected dataset alone (its id does not depend on the variants or seeds)."""
-    from dalewm.data.experts import episode_limit
-
-    jobs: list[Job] = []
-    resolution = sweep.dataset.resolution or preset_resolution(sweep.preset)
-    epochs = checkpoint_epochs(sweep.train)
-    results: list[str] = []
-    resolutions = {}
-    for task in sweep.task_list:
-        d = sweep.dataset
-        resolutions[task] = resolution
-        collect = _make("collect", {
-            "task": task, "policy": dataset_value(d.policy, task) or DEFAULT_POLICY[task],
-            "episodes": int(dataset_value(d.episodes, task)), "resolution": int(resolution), "seed": d.seed,
-            "max_steps": int(dataset_value(d.max_steps, task) or episode_limit(task)),
-        }, (), f"{task} data")
-        jobs.append(collect)
-        for variant, grid in sweep.variants.items():
-            for weights in variant_settings(variant, grid):
-                for seed in sweep.train.seeds:
-                    t = sweep.train
-                    train = _make("train", {
-                        "task": task, "dataset": collect.id, "variant": variant, **weights,
-                        "preset": sweep.preset, "epochs": t.epochs, "seed": seed, "lr": t.lr,
-                        "batch_size": t.batch_size, "max_steps_per_epoch": t.max_steps_per_epoch,
-                        "max_val_steps": t.max_val_steps, "schedule_epochs": t.schedule_epochs,
-                        "bn_recalibration_batches": t.bn_recalibration_batches,
-                        "split_seed": d.split_seed,
-                    }, (collect.id,), f"{task} {arm_label(variant, weights)} s{seed}")
-                    jobs.append(train)
-                    for epoch in epochs:
-                        common = {"task": task, "train": train.id, "dataset": collect.id, "epoch": epoch,
-                                  "split_seed": d.split_seed}
-                        if sweep.evaluate is not None:
-                            ev = sweep.evaluate
-                            job = _make("evaluate", {**common, "episodes": ev.episodes, "seeds": list(ev.seeds),
-                                                     "budget": ev.budget, "cem": dataclasses.asdict(ev.cem)},
-                                        (train.id,), f"{train.label} e{epoch} evaluate")
-                            jobs.append(job)
-                            results.append(job.id)
-                        if sweep.diagnostics.run:
-                            cfg = sweep.diagnostics.config(sweep.evaluate.cem if sweep.evaluate else None)
-                            job = _make("diagnose", {**common, "run": [n for n in DIAGNOSTICS
-                                                                         if n in sweep.diagnostics.run],
-                                                     "diagnostics": cfg.to_dict()},
-                                        (train.id,), f"{train.label} e{epoch} diagnose")
-                            jobs.append(job)
-                            results.append(job.id)
-        for job in reference_jobs(sweep, task, collect):
-            jobs.append(job)
-            results.append(job.id)
-    trains = [j.id for j in jobs if j.kind == "train"]
-    jobs.append(_make("aggregate", {"sweep": sweep.name, "baseline": sweep.baseline},
-                      tuple(trains + results), f"{sweep.name} aggregate"))
-    return JobGraph(sweep, tuple(jobs), resolutions)
-
-
-def reference_jobs(sweep: Sweep, task: str, collect: Job) -> list[Job]:
-    """The evaluate jobs of the sweep's references on ``collect``'s dataset: the variants' episodes
-    (same episodes per seed, seeds and budget); only the oracle plans, so only its job names the CEM."""
-    ev = sweep.evaluate
-    if ev is None:
-        return []
-    out = []
-    for name in ev.references:
-        config = {"task": task, "dataset": collect.id, "reference": name, "episodes": ev.episodes,
-                  "seeds": list(ev.seeds), "budget": ev.budget, "split_seed": sweep.dataset.split_seed}
-        if name == "oracle":
-            config["cem"] = dataclasses.asdict(ev.cem)
-        out.append(_make("evaluate", config, (collect.id,), f"{task} {name} (reference) evaluate"))
-    return out
-
-
-def is_reference_job(job: Job | dict) -> bool:
-    """Whether an evaluate job evaluates a reference (no training job behind it)."""
-    config = job.config if isinstance(job, Job) else job.get("config", {})
-    return "reference" in config
-
-
-def sweep_id(graph: JobGraph) -> str:
-    """Identity of a sweep's definition: its name and the set of its jobs."""
-    payload = canonical_json({"name": graph.sweep.name, "jobs": sorted(j.id for j in graph.jobs)})
-    return hashlib.sha256(payload.encode()).hexdigest()[:12]
-
-
-def describe_schema(cls=Sweep, prefix: str = "") -> list[tuple[str, str, str, str]]:
-    """(key, type, default, doc) rows of the schema, for the documentation."""
-    rows = []
-    hints = get_type_hints(cls)
-    for f in fields(cls):
-        key = _join(prefix, f.name)
-        tp = hints[f.name]
-        if f.default is not dataclasses.MISSING:
-            default = repr(f.default)
-        elif f.default_factory is not dataclasses.MISSING:
-            value = f.default_factory()
-            default = "see below" if dataclasses.is_dataclass(value) else repr(value)
-        else:
-            default = "required"
-        rows.append((key, _type_name(tp), default, f.metadata.get("doc", "")))
-        inner = [a for a in (get_args(tp) or (tp,)) if dataclasses.is_dataclass(a)]
-        for sub in inner:
-            rows.extend(describe_schema(sub, key))
-    return rows

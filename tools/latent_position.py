@@ -30,7 +30,7 @@ from scipy.stats import spearmanr
 from dalewm.data.dataset import open_dataset, split_episodes
 from dalewm.envs import make
 from dalewm.model.checkpoint import load_checkpoint
-from dalewm.planning.protocol import Observations
+from dalewm.observations import Observations
 
 SHIFT_PATCHES = (0.125, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0)
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-from dataclasses import asdict
 from pathlib import Path
 
 import ray
@@ -32,7 +31,7 @@ def collect_dataset(cfg: CollectConfig, out: str | os.PathLike, *, workers: int 
     ``progress(done_episodes)`` is called as episodes are written. Needs an initialised Ray.
     """
     chunks = chunk_indices(cfg.episodes, min(episodes_per_chunk(cfg), max(1, -(-cfg.episodes // workers))))
-    payload = asdict(cfg)
+    payload = cfg.to_dict()
 
     def results():
         queued = list(chunks)

@@ -22,8 +22,8 @@ from dalewm.diagnostics.config import DiagnosticsConfig
 from dalewm.diagnostics.runner import Progress, check_which, run_suite, subject_for
 from dalewm.envs import make
 from dalewm.envs.real_costs import real_cost_names, real_costs_batch
+from dalewm.observations import Observations
 from dalewm.planning.model_spec import check_spec
-from dalewm.planning.protocol import Observations
 from dalewm.results import StageResult
 from workers.model_server import start_model_server, stop_model_server
 from workers.sim_worker import SimWorker

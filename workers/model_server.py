@@ -37,6 +37,7 @@ import numpy as np
 import ray
 import torch
 
+from dalewm.observations import Observations
 from dalewm.planning.cem import CEMConfig, check_snapshot_iters
 from dalewm.planning.model_cost import (
     context_grouped,
@@ -47,7 +48,6 @@ from dalewm.planning.model_cost import (
 )
 from dalewm.planning.model_spec import ModelInfo, load_world_model
 from dalewm.planning.planner import plan_requests
-from dalewm.planning.protocol import Observations
 from dalewm.planning.requests import PlanRequest, PlanResult
 
 _LATENCY_WINDOW = 20000  # request latencies kept for the statistics

@@ -21,25 +21,29 @@ def device_for_task() -> str:
     return "cuda" if ray.get_gpu_ids() else "cpu"
 
 
-def run_training(cfg: dict) -> dict:
+_RUN_ONLY = {"device", "overwrite", "progress", "threads"}  # how a run executes, not what it trains
+
+
+def run_training(cfg: TrainConfig) -> dict:
     """Train (or return the finished run of) ``cfg`` on this task's device; returns TrainResult.to_dict()."""
-    config = TrainConfig.from_dict({k: v for k, v in cfg.items() if k not in ("device", "overwrite", "progress")}
-                                   | {"device": device_for_task(), "overwrite": True, "progress": False})
+    config = TrainConfig(**(cfg.to_dict() | {"device": device_for_task(), "overwrite": True, "progress": False}))
     done = read_train_result(config.out)
     if done is not None:
-        same = {k: v for k, v in done.config.items() if k not in ("device", "overwrite", "progress", "threads")}
-        mine = {k: v for k, v in config.to_dict().items() if k not in ("device", "overwrite", "progress", "threads")}
-        if same != mine:
+        try:
+            same = TrainConfig.from_dict(done.config).model_dump(exclude=_RUN_ONLY)
+        except ValueError:
+            same = None
+        if same != config.model_dump(exclude=_RUN_ONLY):
             raise InputError(config.out, "out", "holds a finished training run of another configuration")
         return done.to_dict()
     if config.device == "cpu" and config.threads is None:
         cpus = int(float(ray.get_runtime_context().get_assigned_resources().get("CPU", 1)))
-        config = TrainConfig.from_dict(config.to_dict() | {"threads": max(1, cpus)})
+        config = TrainConfig(**(config.to_dict() | {"threads": max(1, cpus)}))
     return fit(config).to_dict()
 
 
 @ray.remote(num_cpus=1, num_gpus=0, max_retries=1)
-def train_job(cfg: dict) -> dict:
-    """Ray task: one training job. ``cfg`` holds TrainConfig fields (``device`` is chosen here)."""
+def train_job(cfg: TrainConfig) -> dict:
+    """Ray task: one training job (``device`` is chosen here, from what Ray assigned)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     return run_training(cfg)

@@ -8,23 +8,47 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
+from pydantic import model_validator
 
+from dalewm.config import Config
 from dalewm.data.dataset import DatasetWriter, EpisodeRecord
-from dalewm.envs import make
+from dalewm.envs import TASK_NAMES, make
 from dalewm.version import code_version
 
 
-@dataclass(frozen=True)
-class CollectConfig:
-    task: str
+class CollectConfig(Config):
+    """One dataset: which task, which collecting policy, how many episodes of which size."""
+
+    task: Literal[TASK_NAMES]
+    """the task (SPEC section 3)"""
     policy: str = "expert"
+    """collecting policy: expert | random (dalewm.data.experts.POLICIES lists the pairs per task)"""
     episodes: int = 100
+    """episodes to collect"""
     resolution: int = 64
+    """frame size in pixels (square RGB)"""
     seed: int = 0
-    max_steps: int | None = None   # None: the policy registry's limit for the task
+    """dataset seed: every episode's seed derives from it and the episode's index"""
+    max_steps: int | None = None
+    """episode step limit in raw steps; None: the task's limit (dalewm.data.experts.EPISODE_LIMITS)"""
+
+    @model_validator(mode="after")
+    def _check(self) -> "CollectConfig":
+        from dalewm.data.experts import POLICIES, known_policies
+
+        if (self.task, self.policy) not in POLICIES:
+            raise ValueError(f"policy: unknown policy {self.policy!r} for task {self.task!r}; "
+                             f"known task/policy pairs: {', '.join(known_policies())}")
+        if self.episodes < 1:
+            raise ValueError(f"episodes: must be at least 1, got {self.episodes}")
+        if self.resolution < 8:
+            raise ValueError(f"resolution: must be at least 8, got {self.resolution}")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ValueError(f"max_steps: must be at least 1, got {self.max_steps}")
+        return self
 
     def attrs(self) -> dict:
         return {"task": self.task, "policy": self.policy, "seed": self.seed, "resolution": self.resolution,

@@ -22,9 +22,10 @@ import torch
 
 from dalewm.envs import task_states
 from dalewm.envs.real_costs import real_cost_names, real_costs_batch
+from dalewm.observations import Observations
 from dalewm.planning.model_cost import context_grouped, default_requests_per_call, encode_grouped, goal_cost
 from dalewm.planning.planner import plan_mixed
-from dalewm.planning.protocol import Observations, WorldModel
+from dalewm.planning.protocol import WorldModel
 
 
 class Pending(Protocol):

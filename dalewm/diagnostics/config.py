@@ -7,8 +7,9 @@ pairs and candidates.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from pydantic import model_validator
 
+from dalewm.config import Config
 from dalewm.diagnostics.summary import LOW_SUPPORT_BELOW
 
 # Real costs this close are one tie: far below any meaningful difference in px (PushT, TwoRoom), rad
@@ -19,8 +20,9 @@ DIAGNOSTICS: tuple[str, ...] = ("plan_real", "cem_stage", "probes", "cost_range_
                                 "elite_geometry", "margin")
 
 
-@dataclass(frozen=True)
-class DiagnosticsConfig:
+class DiagnosticsConfig(Config):
+    """Sizes and seed of the offline diagnostics; the defaults are the paper's."""
+
     seed: int = 0
     """Diagnostic seed: pair selection, candidate populations, CEM request seeds, subsamples, probe split."""
     plan_real_pairs: int = 30
@@ -58,16 +60,18 @@ class DiagnosticsConfig:
     pairs_per_call: int = 5
     """Pairs per model / simulator call: smaller gives finer progress and more overlap, larger fewer calls."""
 
-    def __post_init__(self):
+    @model_validator(mode="after")
+    def _check(self) -> "DiagnosticsConfig":
         for name in ("plan_real_pairs", "candidates", "horizon", "cem_pairs", "samples", "iterations", "elites",
                      "stage_candidates", "low_support_below", "probe_max_transitions", "disp_max_transitions",
                      "pairs_per_call"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"DiagnosticsConfig.{name} must be positive, got {getattr(self, name)}")
-        if self.candidates < 2 or self.stage_candidates < 2 or self.elites < 2:
-            raise ValueError("rank statistics need at least 2 candidates (candidates, stage_candidates, elites)")
+        for name in ("candidates", "stage_candidates", "elites"):
+            if getattr(self, name) < 2:
+                raise ValueError(f"{name}: rank statistics need at least 2, got {getattr(self, name)}")
         if self.elites > self.samples:
-            raise ValueError(f"elites ({self.elites}) cannot exceed samples ({self.samples})")
+            raise ValueError(f"elites: {self.elites} cannot exceed samples ({self.samples})")
         if self.var_scale <= 0:
             raise ValueError(f"var_scale must be positive, got {self.var_scale}")
         if not 0.0 < self.probe_test_fraction < 1.0:
@@ -78,10 +82,8 @@ class DiagnosticsConfig:
             raise ValueError(f"probe_l2 must be >= 0, got {self.probe_l2}")
         if not 0 <= self.resolved_mid_iteration < self.iterations:
             raise ValueError(f"mid_iteration must be in [0, {self.iterations}), got {self.mid_iteration}")
+        return self
 
     @property
     def resolved_mid_iteration(self) -> int:
         return self.iterations // 2 if self.mid_iteration is None else int(self.mid_iteration)
-
-    def to_dict(self) -> dict:
-        return asdict(self)

@@ -13,7 +13,7 @@ import numpy as np
 
 from dalewm.data.dataset import Dataset
 from dalewm.data.episodes import StartGoal, as_array, select_start_goals
-from dalewm.planning.protocol import Observations
+from dalewm.observations import Observations
 from dalewm.results import StageResult
 
 PAIR_FIELDS = ("episode", "start", "goal")

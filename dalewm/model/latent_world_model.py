@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from dalewm.model.world_model import LeWorldModel
-from dalewm.planning.protocol import Observations
+from dalewm.observations import Observations
 
 
 class LatentWorldModel:

@@ -24,16 +24,18 @@ seed and on the costs of its own candidates, never on which other requests share
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import torch
+from pydantic import model_validator
+
+from dalewm.config import Config
 
 CostFn = Callable[[torch.Tensor], torch.Tensor]
 """cost(candidates (R, S, H, block_dim) float32) -> (R, S) costs; lower is better."""
 
 
-@dataclass(frozen=True)
-class CEMConfig:
+class CEMConfig(Config):
     """Sizes of one CEM plan; the defaults are the paper's online configuration."""
 
     samples: int = 300
@@ -51,7 +53,8 @@ class CEMConfig:
     keep_mean: bool = True
     """Replace the first sample of every iteration by the current mean (stable-worldmodel does)."""
 
-    def __post_init__(self):
+    @model_validator(mode="after")
+    def _check(self) -> "CEMConfig":
         for name in ("samples", "iterations", "elites", "horizon", "receding_horizon"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -64,9 +67,7 @@ class CEMConfig:
             raise ValueError(f"CEMConfig.receding_horizon ({self.receding_horizon}) exceeds horizon ({self.horizon})")
         if not float(self.var_scale) > 0 or self.var_scale == float("inf"):
             raise ValueError(f"CEMConfig.var_scale must be a positive finite number, got {self.var_scale!r}")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+        return self
 
 
 @dataclass

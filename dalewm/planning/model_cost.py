@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import torch
 
+from dalewm.observations import Observations
 from dalewm.planning.cem import CostFn
-from dalewm.planning.protocol import Observations, WorldModel, latent_goal_cost
+from dalewm.planning.protocol import WorldModel, latent_goal_cost
 
 
 def default_requests_per_call(model: WorldModel) -> int | None:

@@ -25,8 +25,8 @@ import numpy as np
 from dalewm.data.dataset import Dataset, Split
 from dalewm.data.episodes import select_start_goals
 from dalewm.data.normalization import ActionNormalizer
+from dalewm.observations import Observations
 from dalewm.planning.cem import CEMConfig
-from dalewm.planning.protocol import Observations
 from dalewm.planning.requests import PlanRequest, PlanResult
 
 BUDGET = 50  # raw steps per evaluation episode

@@ -26,8 +26,8 @@ import torch
 from dalewm.data.normalization import NormStats
 from dalewm.envs import make, rollout_batch, task_states
 from dalewm.envs.real_costs import PAPER, POSE, check_real_cost
+from dalewm.observations import Observations
 from dalewm.planning.actions import FRAMESKIP, task_normalizer
-from dalewm.planning.protocol import Observations
 
 ORACLE_COST = {"pusht": POSE}
 """The real cost each task's oracle plans on when none is named (``paper`` for tasks not listed)."""

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 
 import torch
 
+from dalewm.observations import Observations
 from dalewm.planning.cem import CEMConfig, cem, check_snapshot_iters
 from dalewm.planning.model_cost import (
     context_grouped,
@@ -21,7 +22,7 @@ from dalewm.planning.model_cost import (
     goal_cost,
 )
 from dalewm.planning.projection import projector
-from dalewm.planning.protocol import Observations, WorldModel
+from dalewm.planning.protocol import WorldModel
 from dalewm.planning.requests import PlanRequest, PlanResult
 
 

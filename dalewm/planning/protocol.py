@@ -7,35 +7,12 @@ consumes them directly; the oracle turns them back into raw actions with its Act
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
-import numpy as np
 import torch
 
-
-@dataclass(frozen=True)
-class Observations:
-    """A batch of observations. Learned models read ``pixels``; only the oracle reads ``state``."""
-
-    pixels: np.ndarray  # (B, H, W, 3) uint8
-    state: np.ndarray   # (B, state_dim) float64: the full simulator state of each frame
-
-    def __post_init__(self):
-        if self.pixels.ndim != 4 or self.pixels.shape[-1] != 3 or self.pixels.dtype != np.uint8:
-            raise ValueError(f"pixels must be uint8 (B, H, W, 3), got {self.pixels.dtype} {self.pixels.shape}")
-        if self.state.ndim != 2 or self.state.shape[0] != self.pixels.shape[0]:
-            raise ValueError(f"state must be (B, D) with B = {self.pixels.shape[0]}, got {self.state.shape}")
-
-    def __len__(self) -> int:
-        return self.pixels.shape[0]
-
-    def take(self, index) -> "Observations":
-        return Observations(np.ascontiguousarray(self.pixels[index]), np.ascontiguousarray(self.state[index]))
-
-    @staticmethod
-    def concat(parts: "list[Observations]") -> "Observations":
-        return Observations(np.concatenate([p.pixels for p in parts]), np.concatenate([p.state for p in parts]))
+if TYPE_CHECKING:  # annotations only: Observations is imported from dalewm.observations, not from here
+    from dalewm.observations import Observations
 
 
 @runtime_checkable

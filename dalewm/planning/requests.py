@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dalewm.data.normalization import ActionNormalizer
+from dalewm.observations import Observations
 from dalewm.planning.cem import CEMConfig
-from dalewm.planning.protocol import Observations
 
 
 @dataclass(frozen=True)

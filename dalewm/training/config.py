@@ -1,20 +1,76 @@
-"""TrainConfig: one training job (a variant of the world model trained on one dataset)."""
+"""TrainSettings and TrainConfig: how one world-model variant is trained on one dataset.
+
+``TrainSettings`` holds what a sweep sets for all its training jobs (epochs, optimiser, schedule,
+caps); ``TrainConfig`` adds what one run needs besides (dataset, output, variant and weights, preset,
+seed, device). A sweep's ``train`` section embeds ``TrainSettings``, a training job carries it, and
+``orchestrator train`` generates its flags from ``TrainConfig``: each field is declared once, here.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from typing import Literal
 
+from pydantic import model_validator
+
+from dalewm.config import Config
 from dalewm.errors import InputError
-from dalewm.model.config import PRESETS, VARIANTS, LossWeights, ModelConfig, model_config, resolve_weights
+from dalewm.model.config import LossWeights, ModelConfig, model_config, resolve_weights
 
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("auto", "32", "bf16-mixed")
+LOGGERS = ("csv", "tensorboard")
 
 
-@dataclass(frozen=True)
-class TrainConfig:
+class TrainSettings(Config):
+    """The optimisation of a training run: what a sweep's ``train`` section sets for every job."""
+
+    epochs: int = 1
+    """epochs to train (one checkpoint each)"""
+    lr: float | None = None
+    """peak learning rate; None: the preset's (paper 5e-5)"""
+    batch_size: int | None = None
+    """clips per step; None: the preset's (paper 128)"""
+    weight_decay: float | None = None
+    """AdamW weight decay; None: the preset's (1e-3)"""
+    max_steps_per_epoch: int | None = None
+    """cap on optimiser steps per epoch (smoke runs, tests); None: every clip once per epoch"""
+    max_val_steps: int | None = None
+    """cap on validation batches per epoch; None: the whole held-out split; 0: no validation"""
+    schedule_epochs: int | None = None
+    """length of the warm-up + cosine schedule in epochs (e.g. 100 while training only 10); None: epochs"""
+    bn_recalibration_batches: int = 32
+    """training batches over which BatchNorm statistics are recomputed before each validation and
+    checkpoint (dalewm.training.batchnorm); 0: keep the running averages of training"""
+    logger: Literal[LOGGERS] = "csv"
+    """where the per-epoch losses go besides losses.csv: csv (only losses.csv) | tensorboard (also
+    TensorBoard event files under the output directory; needs the tensorboard extra)"""
+
+    @model_validator(mode="after")
+    def _check_settings(self):
+        if self.epochs < 1:
+            raise ValueError(f"epochs: must be at least 1, got {self.epochs}")
+        for name in ("max_steps_per_epoch", "schedule_epochs", "batch_size"):
+            value = getattr(self, name)
+            if value is not None and int(value) < 1:
+                raise ValueError(f"{name}: must be at least 1, got {value}")
+        if self.schedule_epochs is not None and self.schedule_epochs < self.epochs:
+            raise ValueError(f"schedule_epochs: must be at least epochs ({self.epochs}), got {self.schedule_epochs}")
+        if self.max_val_steps is not None and self.max_val_steps < 0:
+            raise ValueError(f"max_val_steps: must be >= 0, got {self.max_val_steps}")
+        if self.lr is not None and not (math.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"lr: must be a positive number, got {self.lr}")
+        if self.weight_decay is not None and not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            raise ValueError(f"weight_decay: must be a finite number >= 0, got {self.weight_decay}")
+        if self.bn_recalibration_batches < 0:
+            raise ValueError(f"bn_recalibration_batches: must be >= 0, got {self.bn_recalibration_batches}")
+        return self
+
+
+class TrainConfig(TrainSettings):
+    """One training run: a variant of the world model trained on one dataset into one directory."""
+
     dataset: str
     """path of the Zarr dataset (dalewm.data.dataset) to train on"""
     out: str
@@ -29,30 +85,15 @@ class TrainConfig:
     """SIGReg weight; None: the variant's default (0.09; 0 for no_sigreg)"""
     preset: str = "small"
     """model size: paper (224 px) | small (64 px, CPU) | tiny (32 px, tests); must match the dataset"""
-    epochs: int = 1
-    """epochs to train (one checkpoint each)"""
     seed: int = 0
     """training seed: initialisation, data order, SIGReg directions and dropout (matched across variants)"""
-    lr: float | None = None
-    """peak learning rate; None: the preset's (paper 5e-5)"""
-    batch_size: int | None = None
-    """clips per step; None: the preset's (paper 128)"""
-    max_steps_per_epoch: int | None = None
-    """cap on optimiser steps per epoch (smoke runs, tests); None: every clip once per epoch"""
-    max_val_steps: int | None = None
-    """cap on validation batches per epoch; None: the whole held-out split; 0: no validation"""
-    schedule_epochs: int | None = None
-    """length of the warm-up + cosine schedule in epochs (e.g. 100 while training only 10); None: epochs"""
-    bn_recalibration_batches: int = 32
-    """training batches over which BatchNorm statistics are recomputed before each validation and
-    checkpoint (dalewm.training.batchnorm); 0: keep the running averages of training"""
     split_seed: int = 0
     """seed of the trajectory-level train/val split (the same split the evaluation uses)"""
     val_fraction: float = 0.1
     """fraction of episodes held out"""
-    device: str = "auto"
+    device: Literal[DEVICES] = "auto"
     """auto (cuda when available) | cpu | cuda"""
-    precision: str = "auto"
+    precision: Literal[PRECISIONS] = "auto"
     """auto (bf16-mixed on cuda, 32 on cpu) | 32 | bf16-mixed"""
     num_workers: int = 0
     """DataLoader worker processes (0 on a 2-core machine: batches are assembled vectorised in-process)"""
@@ -66,58 +107,32 @@ class TrainConfig:
     """checkpoint whose weights initialise the model (same sizes and action dim; shared heads are copied,
     the others keep their seeded initialisation); None: train from the seeded initialisation"""
 
-    def __post_init__(self):
-        where = "train config"
-        if self.preset not in PRESETS:
-            model_config(self.preset, where)
-        if self.variant not in VARIANTS:
-            resolve_weights(self.variant, where=where)
-        self.weights()
-        if self.epochs < 1:
-            raise InputError(where, "epochs", f"must be at least 1, got {self.epochs}")
-        for name in ("max_steps_per_epoch", "schedule_epochs", "batch_size"):
-            value = getattr(self, name)
-            if value is not None and int(value) < 1:
-                raise InputError(where, name, f"must be at least 1, got {value}")
-        if self.schedule_epochs is not None and self.schedule_epochs < self.epochs:
-            raise InputError(where, "schedule_epochs",
-                             f"must be at least epochs ({self.epochs}), got {self.schedule_epochs}")
-        if self.max_val_steps is not None and self.max_val_steps < 0:
-            raise InputError(where, "max_val_steps", f"must be >= 0, got {self.max_val_steps}")
-        if self.lr is not None and not (math.isfinite(self.lr) and self.lr > 0):
-            raise InputError(where, "lr", f"must be a positive number, got {self.lr}")
+    @model_validator(mode="after")
+    def _check_run(self):
+        try:
+            model_config(self.preset, "train config")
+            self.weights()
+        except InputError as exc:
+            raise ValueError(f"{exc.field}: {exc.reason}") from None
         if not 0.0 < self.val_fraction < 1.0:
-            raise InputError(where, "val_fraction", f"must be in (0, 1), got {self.val_fraction}")
-        if self.device not in DEVICES:
-            raise InputError(where, "device", f"must be one of {', '.join(DEVICES)}, got {self.device!r}")
-        if self.precision not in PRECISIONS:
-            raise InputError(where, "precision", f"must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
-        if self.bn_recalibration_batches < 0:
-            raise InputError(where, "bn_recalibration_batches", f"must be >= 0, got {self.bn_recalibration_batches}")
+            raise ValueError(f"val_fraction: must be in (0, 1), got {self.val_fraction}")
         if self.num_workers < 0:
-            raise InputError(where, "num_workers", f"must be >= 0, got {self.num_workers}")
+            raise ValueError(f"num_workers: must be >= 0, got {self.num_workers}")
         if self.threads is not None and self.threads < 1:
-            raise InputError(where, "threads", f"must be at least 1, got {self.threads}")
+            raise ValueError(f"threads: must be at least 1, got {self.threads}")
+        return self
 
     def weights(self) -> LossWeights:
         return resolve_weights(self.variant, self.alpha, self.beta, self.lambda_sig, where="train config")
 
-    def model_config(self) -> ModelConfig:
-        """The preset with this run's learning rate and batch size."""
+    def world_model_config(self) -> ModelConfig:
+        """The preset with this run's learning rate, batch size and weight decay."""
         base = model_config(self.preset)
-        return dataclasses.replace(base, lr=float(self.lr if self.lr is not None else base.lr),
-                                   batch_size=int(self.batch_size if self.batch_size is not None else base.batch_size))
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        return dataclasses.replace(
+            base, lr=float(self.lr if self.lr is not None else base.lr),
+            batch_size=int(self.batch_size if self.batch_size is not None else base.batch_size),
+            weight_decay=float(self.weight_decay if self.weight_decay is not None else base.weight_decay))
 
     @staticmethod
     def from_dict(d: dict) -> "TrainConfig":
-        names = {f.name for f in dataclasses.fields(TrainConfig)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise InputError("train config", unknown[0], "unknown field")
-        missing = [n for n in ("dataset", "out") if n not in d]
-        if missing:
-            raise InputError("train config", missing[0], "required field is missing")
-        return TrainConfig(**d)
+        return TrainConfig.model_validate(d)

@@ -1,30 +1,95 @@
-"""Per-epoch bookkeeping: mean losses, validation loss and throughput to CSV, and one checkpoint per epoch."""
+"""Per-epoch bookkeeping: one checkpoint per epoch, and a row of mean losses, validation loss and
+throughput handed to Lightning's loggers: ``losses.csv`` always, TensorBoard event files on request."""
 
 from __future__ import annotations
 
 import csv
+import importlib.util
 from collections.abc import Callable
 from pathlib import Path
 
 import lightning as L
+from lightning.pytorch.loggers import CSVLogger, Logger, TensorBoardLogger
+from torch import Tensor
 
+from dalewm.errors import InputError
 from dalewm.training.module import WorldModelModule
 
 CSV_NAME = "losses.csv"
+TENSORBOARD_DIR = "tensorboard"  # under ``out``: the event files of logger="tensorboard"
+EPOCH_COLUMNS = ["epoch", "steps", "clips", "clips_per_second", "cpu_seconds"]
+
+
+class _LossesFile:
+    """The writer behind LossesCSVLogger: the header at creation, then the pending rows appended (and the
+    file closed) at every ``save``, so the finished epochs' rows survive a crash later in the run."""
+
+    def __init__(self, path: Path, columns: list[str]):
+        self.path, self.columns = path, columns
+        self.metrics: list[dict] = []  # rows logged but not yet saved
+        with open(self.path, "w", newline="") as f:
+            csv.writer(f).writerow(self.columns)
+
+    def log_metrics(self, metrics: dict, step: int | None = None) -> None:
+        self.metrics.append({k: v.item() if isinstance(v, Tensor) else v for k, v in metrics.items()})
+
+    def save(self) -> None:
+        if not self.metrics:
+            return
+        with open(self.path, "a", newline="") as f:
+            csv.DictWriter(f, self.columns, restval="", extrasaction="ignore").writerows(self.metrics)
+        self.metrics = []
+
+
+class LossesCSVLogger(CSVLogger):
+    """Lightning's CSV logger writing exactly ``out/losses.csv``: ``columns`` in this order (no step
+    column, no version folder), one row per ``log_metrics`` call, written through at once."""
+
+    def __init__(self, out: str | Path, columns: list[str]):
+        super().__init__(out, name="", version="", flush_logs_every_n_steps=1)
+        self.columns = list(columns)
+
+    @property
+    def log_dir(self) -> str:
+        return self.save_dir
+
+    @property
+    def experiment(self) -> _LossesFile:
+        if self._experiment is None:
+            self._experiment = _LossesFile(Path(self.save_dir) / CSV_NAME, self.columns)
+        return self._experiment
+
+    def log_hyperparams(self, params=None) -> None:
+        """Nothing: the run's configuration is in ``train_config.json``."""
+
+
+def check_logger(kind: str) -> None:
+    """Raise before any training if ``kind`` needs a package that is not installed."""
+    if kind == "tensorboard" and not any(importlib.util.find_spec(p) for p in ("tensorboardX", "tensorboard")):
+        raise InputError("train config", "logger",
+                         "'tensorboard' needs the tensorboardX package, which the tensorboard extra installs "
+                         "(pip install 'dalewm-lab[tensorboard]')")
+
+
+def epoch_loggers(out: Path, columns: list[str], kind: str) -> list[Logger]:
+    """The Lightning loggers of a run: losses.csv, plus TensorBoard under ``out/tensorboard`` if asked."""
+    check_logger(kind)
+    loggers: list[Logger] = [LossesCSVLogger(out, columns)]
+    if kind == "tensorboard":
+        loggers.append(TensorBoardLogger(out, name="", version=TENSORBOARD_DIR, default_hp_metric=False))
+    return loggers
 
 
 class EpochRecorder(L.Callback):
-    """At every epoch end: checkpoint via ``save(epoch, global_step, means)``, a CSV row, ``on_epoch(row)``."""
+    """At every epoch end: checkpoint via ``save(epoch, global_step, means)``, the epoch's row to every
+    logger of the trainer (saved at once), then ``on_epoch(row)``."""
 
-    def __init__(self, out: Path, columns: list[str], save: Callable[[int, int, dict], Path],
+    def __init__(self, columns: list[str], save: Callable[[int, int, dict], Path],
                  on_epoch: Callable[[dict], None] | None = None):
-        self.csv_path = Path(out) / CSV_NAME
-        self.columns = ["epoch", "steps", "clips", "clips_per_second", "cpu_seconds", *columns]
+        self.columns = [*EPOCH_COLUMNS, *columns]
         self.save, self.on_epoch = save, on_epoch
         self.rows: list[dict] = []
         self.checkpoints: dict[int, Path] = {}
-        with open(self.csv_path, "w", newline="") as f:
-            csv.writer(f).writerow(self.columns)
 
     def on_train_epoch_end(self, trainer: L.Trainer, pl_module: WorldModelModule) -> None:
         epoch = trainer.current_epoch + 1
@@ -35,8 +100,10 @@ class EpochRecorder(L.Callback):
         if "val_loss_pred" in means:
             row["val_clips"] = pl_module.val_clips
         self.checkpoints[epoch] = self.save(epoch, trainer.global_step, means)
-        with open(self.csv_path, "a", newline="") as f:
-            csv.writer(f).writerow([row.get(c, "") for c in self.columns])
+        metrics = {c: row[c] for c in self.columns if c in row}
+        for logger in trainer.loggers:
+            logger.log_metrics(metrics, step=epoch)
+            logger.save()
         self.rows.append(row)
         if self.on_epoch is not None:
             self.on_epoch(row)

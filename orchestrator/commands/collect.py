@@ -9,39 +9,25 @@ from dalewm.errors import InputError
 
 
 def register(sub) -> None:
-    p = sub.add_parser("collect", help="collect a dataset into a Zarr group")
-    p.add_argument("--task", required=True)
-    p.add_argument("--episodes", type=int, required=True)
-    p.add_argument("--out", required=True)
-    p.add_argument("--policy", default="expert", help="expert | random")
-    p.add_argument("--resolution", type=int, default=64)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the policy's)")
+    from dalewm.data.collect import CollectConfig
+    from orchestrator.commands.config_flags import add_config_flags
+
+    p = sub.add_parser("collect", help="collect a dataset into a Zarr group",
+                       description="Dataset flags are the fields of dalewm.data.collect.CollectConfig.")
+    add_config_flags(p, CollectConfig, required=("task", "episodes"))
+    p.add_argument("--out", required=True, help="the dataset directory to write")
+    p.add_argument("--workers", type=int, default=1, help="collection processes (default: 1)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out")
     p.set_defaults(run=run)
 
 
 def validate(args):
     from dalewm.data.collect import CollectConfig
-    from dalewm.data.experts import make_policy
-    from dalewm.envs import TASK_NAMES
+    from orchestrator.commands.config_flags import config_from_flags
 
-    if args.task not in TASK_NAMES:
-        raise InputError("--task", args.task, f"unknown task; known: {', '.join(TASK_NAMES)}")
-    for name in ("episodes", "workers"):
-        if getattr(args, name) < 1:
-            raise InputError(f"--{name}", str(getattr(args, name)), "must be at least 1")
-    if args.resolution < 8:
-        raise InputError("--resolution", str(args.resolution), "must be at least 8")
-    if args.max_steps is not None and args.max_steps < 1:
-        raise InputError("--max-steps", str(args.max_steps), "must be at least 1")
-    try:
-        make_policy(args.task, args.policy, args.seed)
-    except ValueError as exc:
-        raise InputError("--policy", args.policy, str(exc)) from exc
-    return CollectConfig(task=args.task, policy=args.policy, episodes=args.episodes,
-                         resolution=args.resolution, seed=args.seed, max_steps=args.max_steps)
+    if args.workers < 1:
+        raise InputError("--workers", str(args.workers), "must be at least 1")
+    return config_from_flags(args, CollectConfig)
 
 
 def run(args) -> int:

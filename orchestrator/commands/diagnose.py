@@ -14,11 +14,14 @@ import sys
 
 from dalewm.errors import InputError
 
-SIZE_FLAGS = {"pairs": 1, "candidates": 2, "samples": 2, "iterations": 1, "elites": 2, "workers": 1}
+
+
+_RENAME = {"low_support_below": "--low-support"}
 
 
 def register(sub) -> None:
-    from dalewm.diagnostics.config import DIAGNOSTICS
+    from dalewm.diagnostics.config import DIAGNOSTICS, DiagnosticsConfig
+    from orchestrator.commands.config_flags import add_config_flags
 
     p = sub.add_parser("diagnose", help="decision-metric diagnostics (Plan-Real, CEM-stage, probes, ...) of one model")
     model = p.add_mutually_exclusive_group(required=True)
@@ -27,14 +30,10 @@ def register(sub) -> None:
     p.add_argument("--task", required=True)
     p.add_argument("--dataset", required=True, help="the dataset the model was trained on (its held-out split is used)")
     p.add_argument("--which", default=",".join(DIAGNOSTICS), help=f"comma-separated, of: {', '.join(DIAGNOSTICS)}")
-    p.add_argument("--pairs", type=int, default=None, help="pairs for plan_real and cem_stage (default 30 and 15)")
-    p.add_argument("--candidates", type=int, default=None, help="random candidates per plan_real pair (default 64)")
-    p.add_argument("--samples", type=int, default=None, help="CEM samples (default 300)")
-    p.add_argument("--iterations", type=int, default=None, help="CEM iterations (default 30)")
-    p.add_argument("--elites", type=int, default=None, help="CEM elites (default 30)")
-    p.add_argument("--low-support", type=int, default=None,
-                   help="pairs with fewer distinct real costs are counted as low support (default 3)")
-    p.add_argument("--seed", type=int, default=0, help="diagnostic seed: pairs, candidates, CEM seeds")
+    p.add_argument("--pairs", type=int, default=None,
+                   help="shorthand for both --plan-real-pairs and --cem-pairs")
+    add_config_flags(p.add_argument_group("sizes (dalewm.diagnostics.config.DiagnosticsConfig)"), DiagnosticsConfig,
+                     rename=_RENAME)
     p.add_argument("--workers", type=int, default=2, help="simulation workers")
     p.add_argument("--in-process", action="store_true", help="run without Ray (model and simulator in this process)")
     p.add_argument("--format", choices=["table", "json"], default="table")
@@ -43,28 +42,16 @@ def register(sub) -> None:
 
 def _config(args):
     from dalewm.diagnostics.config import DiagnosticsConfig
+    from orchestrator.commands.config_flags import config_from_flags
 
-    for flag, least in SIZE_FLAGS.items():
-        value = getattr(args, flag)
-        if value is not None and value < least:
-            raise InputError(f"--{flag}", str(value), f"must be at least {least}")
-    if args.low_support is not None and args.low_support < 1:
-        raise InputError("--low-support", str(args.low_support), "must be at least 1")
-    fields = {"seed": args.seed}
+    if args.workers < 1:
+        raise InputError("--workers", str(args.workers), "must be at least 1")
+    pairs = {}
     if args.pairs is not None:
-        fields.update(plan_real_pairs=args.pairs, cem_pairs=args.pairs)
-    for flag, name in (("candidates", "candidates"), ("samples", "samples"), ("iterations", "iterations"),
-                       ("elites", "elites"), ("low_support", "low_support_below")):
-        if getattr(args, flag) is not None:
-            fields[name] = getattr(args, flag)
-    defaults = DiagnosticsConfig()
-    elites, samples = fields.get("elites", defaults.elites), fields.get("samples", defaults.samples)
-    if elites > samples:
-        raise InputError("--elites", str(elites), f"cannot exceed the CEM samples ({samples})")
-    try:
-        return DiagnosticsConfig(**fields)
-    except ValueError as exc:
-        raise InputError("diagnose", "sizes", str(exc)) from exc
+        if args.pairs < 1:
+            raise InputError("--pairs", str(args.pairs), "must be at least 1")
+        pairs = {name: args.pairs for name in ("plan_real_pairs", "cem_pairs") if getattr(args, name) is None}
+    return config_from_flags(args, DiagnosticsConfig, rename=_RENAME, **pairs)
 
 
 def validate(args):

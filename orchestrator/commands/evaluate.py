@@ -20,8 +20,17 @@ from dalewm.errors import InputError
 from dalewm.planning.references import CONTROLLERS, REFERENCES
 
 
+_RENAME = {"seeds": "--eval-seeds"}
+
+
 def register(sub) -> None:
-    p = sub.add_parser("evaluate", help="online MPC evaluation of a checkpoint (or a reference)")
+    from dalewm.planning.cem import CEMConfig
+    from dalewm.planning.evaluation import EvaluationConfig
+    from orchestrator.commands.config_flags import add_config_flags
+
+    p = sub.add_parser("evaluate", help="online MPC evaluation of a checkpoint (or a reference)",
+                       description="Evaluation flags are the fields of dalewm.planning.evaluation.EvaluationConfig "
+                                   "and of its CEMConfig.")
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--checkpoint", help="a trained model checkpoint")
     which.add_argument("--model", choices=list(REFERENCES),
@@ -31,37 +40,40 @@ def register(sub) -> None:
                    help="the real cost the oracle plans on (default: the task's; pose on PushT, paper elsewhere)")
     p.add_argument("--task", required=True)
     p.add_argument("--dataset", required=True, help="the dataset whose held-out split gives the episodes")
-    p.add_argument("--episodes", type=int, default=50, help="episodes per evaluation seed (default 50)")
-    p.add_argument("--eval-seeds", type=int, nargs="+", default=[0, 1, 2])
+    add_config_flags(p, EvaluationConfig, rename=_RENAME)
+    add_config_flags(p.add_argument_group("planner (dalewm.planning.cem.CEMConfig; elites at most --samples)"),
+                     CEMConfig, prefix="cem_")
     p.add_argument("--workers", type=int, default=2, help="simulation workers (default 2)")
-    p.add_argument("--samples", type=int, default=300, help="CEM samples (default 300)")
-    p.add_argument("--iterations", type=int, default=30, help="CEM iterations (default 30)")
-    p.add_argument("--elites", type=int, default=30, help="CEM elites (default 30, at most --samples)")
     p.add_argument("--split-seed", type=int, default=0, help="seed of the train/val split (default 0)")
-    p.add_argument("--budget", type=int, default=None, help="raw steps per episode (default: the protocol's 50)")
     p.add_argument("--format", choices=["table", "json"], default="table")
     p.set_defaults(run=run)
 
 
+def evaluation_config(args):
+    """The EvaluationConfig of the flags; without --elites, the elites are at most --samples."""
+    from dalewm.planning.cem import CEMConfig
+    from dalewm.planning.evaluation import EvaluationConfig
+    from orchestrator.commands.config_flags import config_from_flags
+
+    clamp = {}
+    if args.cem_elites is None and args.cem_samples is not None:
+        clamp["elites"] = min(CEMConfig.model_fields["elites"].default, args.cem_samples)
+    cem = config_from_flags(args, CEMConfig, prefix="cem_", **clamp)
+    return config_from_flags(args, EvaluationConfig, rename=_RENAME, cem=cem)
+
+
 def validate(args):
-    """(model spec, CEMConfig) for valid arguments; InputError for the first bad one."""
+    """(model spec, EvaluationConfig) for valid arguments; InputError for the first bad one."""
     from dalewm.data.dataset import open_dataset, split_episodes
     from dalewm.envs import TASK_NAMES
-    from dalewm.planning.cem import CEMConfig
     from dalewm.planning.model_spec import model_info
     from workers.evaluation import check_compatible
 
     if args.task not in TASK_NAMES:
         raise InputError("--task", args.task, f"unknown task; known: {', '.join(TASK_NAMES)}")
-    for name in ("episodes", "workers", "samples", "iterations", "budget"):
-        if getattr(args, name) is not None and getattr(args, name) < 1:
-            raise InputError(f"--{name}", str(getattr(args, name)), "must be at least 1")
-    if len(set(args.eval_seeds)) != len(args.eval_seeds):
-        raise InputError("--eval-seeds", " ".join(map(str, args.eval_seeds)), "repeats a seed")
-    try:
-        cem = CEMConfig(samples=args.samples, iterations=args.iterations, elites=min(args.elites, args.samples))
-    except ValueError as exc:
-        raise InputError("--samples/--elites", f"{args.samples}/{args.elites}", str(exc)) from exc
+    if args.workers < 1:
+        raise InputError("--workers", str(args.workers), "must be at least 1")
+    cem = evaluation_config(args)
     ds = open_dataset(args.dataset)
     if ds.task != args.task:
         raise InputError("--dataset", args.dataset, f"is a {ds.task} dataset, not {args.task}")
@@ -103,8 +115,9 @@ def _check_episodes(args, ds, split) -> None:
     from dalewm.data.episodes import select_start_goals
 
     try:  # every seed's episodes, from distinct held-out trajectories (disjoint across seeds)
-        for seed in args.eval_seeds:
-            select_start_goals(ds, split.val, args.episodes, seed, "evaluate")
+        evaluation = evaluation_config(args)
+        for seed in evaluation.seeds:
+            select_start_goals(ds, split.val, evaluation.episodes, seed, "evaluate")
     except ValueError as exc:
         raise InputError("--dataset", args.dataset, str(exc)) from exc
 
@@ -116,35 +129,33 @@ def run(args) -> int:
     from workers.evaluation import evaluate, evaluate_reference
     from workers.runtime import init_ray
 
-    from dalewm.planning.mpc import BUDGET
-
-    spec, cem = validate(args)
-    budget = BUDGET if args.budget is None else args.budget
+    spec, evaluation = validate(args)
+    cem, budget, episodes, seeds = evaluation.cem, evaluation.budget, evaluation.episodes, evaluation.seeds
     init_ray(num_cpus=args.workers)
-    total = args.episodes * len(args.eval_seeds)
+    total = episodes * len(seeds)
     with tqdm(total=total, desc=f"evaluate {args.task}", unit="ep", file=sys.stderr) as bar:
         def progress(done, _total):
             bar.update(done - bar.n)
 
         if spec["kind"] == "reference":
-            result = evaluate_reference(spec["name"], args.dataset, args.eval_seeds, args.episodes, args.workers,
+            result = evaluate_reference(spec["name"], args.dataset, seeds, episodes, args.workers,
                                         progress=progress, split_seed=args.split_seed, budget=budget)
         else:
-            result = evaluate(spec, args.dataset, args.eval_seeds, args.episodes, args.workers, cem,
+            result = evaluate(spec, args.dataset, seeds, episodes, args.workers, cem,
                               progress=progress, split_seed=args.split_seed, budget=budget,
                               server_gpus=1.0 if torch.cuda.is_available() else 0.0)
     attrs, metric = result.attrs, result.metrics["online_success"]
     per_seed = dict(zip(attrs["eval_seeds"], attrs["online_success_per_seed"]))
     model = args.checkpoint or args.model
     if args.format == "json":
-        print(json.dumps({"model": model, "task": args.task, "episodes_per_seed": args.episodes, "budget": budget,
+        print(json.dumps({"model": model, "task": args.task, "episodes_per_seed": episodes, "budget": budget,
                           "online_success_per_seed": {str(k): v for k, v in per_seed.items()},
                           "online_success_mean": metric.value, "online_success_std": attrs["online_success_std"],
                           "n": metric.n, "unit": "percent"}))
         return 0
     how = ("model-free reference" if spec["kind"] == "reference"
            else f"CEM {cem.samples} x {cem.iterations}, top {cem.elites}")
-    print(f"online success of {model} on {args.task} ({args.episodes} episodes per seed, budget {budget}, "
+    print(f"online success of {model} on {args.task} ({episodes} episodes per seed, budget {budget}, "
           f"{how})")
     print(f"{'eval_seed':>9}  {'success %':>9}")
     for seed, value in per_seed.items():

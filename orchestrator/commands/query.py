@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dalewm.errors import InputError
 from orchestrator.commands.sweep import DEFAULT_STORE
 
 
@@ -15,10 +16,13 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from orchestrator.query import filter_rows, format_rows, load_rows, parse_where
-    from orchestrator.store import ResultStore
+    from orchestrator.query import format_rows, parse_where
+    from orchestrator.results_frame import open_store
 
-    where = parse_where(args.where)
-    rows = filter_rows(load_rows(ResultStore(args.store)), args.metric, where)
-    print(format_rows(rows, args.format))
+    where = dict(parse_where(args.where))
+    if len(where) != len(args.where):
+        repeated = [k for k in where if sum(w.startswith(k + "=") for w in args.where) > 1][0]
+        raise InputError("--where", repeated, "given twice")
+    frame = open_store(args.store).frame(args.metric, **where)
+    print(format_rows(frame.to_dict("records"), args.format))
     return 0

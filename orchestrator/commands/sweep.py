@@ -11,7 +11,9 @@ DEFAULT_STORE = "runs/store"
 
 def register(sub) -> None:
     p = sub.add_parser("sweep", help="run a sweep file on Ray into the result store")
-    p.add_argument("sweep_file", metavar="SWEEP.yaml")
+    p.add_argument("sweep_file", metavar="SWEEP.yaml", nargs="?")
+    p.add_argument("--schema", action="store_true",
+                   help="print the JSON Schema of sweep files (for editors) and stop")
     p.add_argument("--store", default=DEFAULT_STORE, help=f"result store directory (default {DEFAULT_STORE})")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--local", action="store_true", help="embedded Ray on this machine (the default)")
@@ -43,7 +45,7 @@ def job_table(graph, store_dir: str) -> str:
 
 def execute(graph, store, ray, definition: dict, source: str, stream=None):
     """Run ``graph`` on the initialised ``ray`` into ``store``; returns the scheduler's RunSummary."""
-    from orchestrator.jobs import Resources, reusable, runners
+    from orchestrator.job_kinds import Resources, reads_store, reusable, runners
     from orchestrator.scheduler import Demand, Scheduler
     from orchestrator.status_view import StatusView
 
@@ -52,7 +54,7 @@ def execute(graph, store, ray, definition: dict, source: str, stream=None):
     resources = Resources(graph, capacity)
     key = store.write_sweep(graph, definition, source)
     scheduler = Scheduler(graph, store, runners(resources), resources.demand, capacity,
-                          max_threads=max(2, int(capacity.cpus) + 2), reusable=reusable,
+                          max_threads=max(2, int(capacity.cpus) + 2), reusable=reusable, reads_store=reads_store,
                           view=StatusView(graph.sweep.name, store, stream=stream))
     summary = scheduler.run()
     store.finish_sweep_run(key, summary.exit_code, summary.counts())
@@ -60,20 +62,21 @@ def execute(graph, store, ray, definition: dict, source: str, stream=None):
 
 
 def run(args) -> int:
-    import dataclasses
+    import json
 
-    from orchestrator.store import ResultStore
-    from orchestrator.sweep import expand, load_sweep
+    from orchestrator.job_graph import JobKind, expand
+    from orchestrator.store import JobState, ResultStore
+    from orchestrator.sweep import load_sweep, sweep_json_schema
 
+    if args.schema:
+        print(json.dumps(sweep_json_schema(), indent=2))
+        return 0
+    if args.sweep_file is None:
+        raise InputError("SWEEP.yaml", "", "name a sweep file (or ask for --schema)")
     if args.num_cpus is not None and args.num_cpus < 1:
         raise InputError("--num-cpus", str(args.num_cpus), "must be at least 1")
     if args.address and args.num_cpus is not None:
         raise InputError("--num-cpus", str(args.num_cpus), "only applies to the embedded (--local) Ray")
-    if args.preset is not None:
-        from orchestrator.sweep import preset_names
-
-        if args.preset not in preset_names():
-            raise InputError("--preset", args.preset, f"unknown preset; known: {', '.join(preset_names())}")
     sweep = load_sweep(args.sweep_file, preset_override=args.preset)
     graph = expand(sweep)
     if args.dry_run:
@@ -84,12 +87,12 @@ def run(args) -> int:
 
     ray = init_ray(num_cpus=args.num_cpus, address=args.address)  # an unreachable --address: exit 2, nothing written
     store.create()
-    summary = execute(graph, store, ray, dataclasses.asdict(sweep), str(args.sweep_file))
+    summary = execute(graph, store, ray, sweep.to_dict(), str(args.sweep_file))
     from orchestrator.status_view import summary_text
 
     sys.stderr.write(summary_text(graph, summary) + "\n")
-    agg = [j for j in graph.jobs if j.kind == "aggregate"]
-    if agg and summary.states.get(agg[0].id) in ("done", "skipped"):
+    agg = graph.of_kind(JobKind.AGGREGATE)
+    if agg and summary.states.get(agg[0].id) in (JobState.DONE, JobState.SKIPPED):
         rec = store.record(agg[0].id) or {}
         report = (rec.get("outputs") or {}).get("report")
         if report:

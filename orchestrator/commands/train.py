@@ -11,55 +11,29 @@ from __future__ import annotations
 
 import sys
 
-from dalewm.errors import InputError
+
+
+_RENAME = {"num_workers": "--workers"}
 
 
 def register(sub) -> None:
-    p = sub.add_parser("train", help="train one world-model variant on one dataset")
-    p.add_argument("--dataset", required=True, help="dataset directory (orchestrator collect)")
-    p.add_argument("--variant", required=True, help="lewm | no_sigreg | inverse_only | all_heads | dalewm")
-    p.add_argument("--out", required=True, help="output directory for checkpoints, losses.csv, train_result.json")
-    p.add_argument("--alpha", type=float, default=None, help="inverse-head weight (default: the variant's)")
-    p.add_argument("--beta", type=float, default=None, help="goal-action-head weight (default: the variant's)")
-    p.add_argument("--lambda-sig", type=float, default=None, help="SIGReg weight (default: the variant's)")
-    p.add_argument("--preset", default="small", help="paper | small | tiny (default small)")
-    p.add_argument("--epochs", type=int, default=1)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--lr", type=float, default=None, help="peak learning rate (default: the preset's)")
-    p.add_argument("--batch-size", type=int, default=None, help="clips per step (default: the preset's)")
-    p.add_argument("--max-steps-per-epoch", type=int, default=None)
-    p.add_argument("--max-val-steps", type=int, default=None, help="validation batches per epoch (0: none)")
-    p.add_argument("--schedule-epochs", type=int, default=None, help="schedule length in epochs (default --epochs)")
-    p.add_argument("--split-seed", type=int, default=0)
-    p.add_argument("--device", default="auto", help="auto | cpu | cuda")
-    p.add_argument("--precision", default="auto", help="auto | 32 | bf16-mixed")
-    p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    p.add_argument("--init-from", default=None, help="checkpoint whose weights initialise the model")
-    p.add_argument("--overwrite", action="store_true", help="replace an earlier run in --out")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from dalewm.training.config import TrainConfig
+    from orchestrator.commands.config_flags import add_config_flags
+
+    p = sub.add_parser("train", help="train one world-model variant on one dataset",
+                       description="Flags are the fields of dalewm.training.config.TrainConfig.")
+    add_config_flags(p, TrainConfig, rename=_RENAME, required=("dataset", "out", "variant"))
     p.set_defaults(run=run)
 
 
-_FLAGS = {"num_workers": "--workers"}
-
-
 def config_from_args(args):
-    """The TrainConfig of the command line; an invalid field is reported under its flag."""
+    """The TrainConfig of the command line (a progress bar unless --no-progress); an invalid field is
+    reported under its flag."""
     from dalewm.training.config import TrainConfig
+    from orchestrator.commands.config_flags import config_from_flags
 
-    fields = dict(dataset=args.dataset, out=args.out, variant=args.variant, alpha=args.alpha, beta=args.beta,
-                  lambda_sig=args.lambda_sig, preset=args.preset, epochs=args.epochs, seed=args.seed, lr=args.lr,
-                  batch_size=args.batch_size, max_steps_per_epoch=args.max_steps_per_epoch,
-                  max_val_steps=args.max_val_steps, schedule_epochs=args.schedule_epochs, split_seed=args.split_seed,
-                  device=args.device, precision=args.precision, num_workers=args.workers, threads=args.threads,
-                  progress=not args.no_progress, overwrite=args.overwrite, init_from=args.init_from)
-    try:
-        return TrainConfig(**fields)
-    except InputError as exc:
-        flag = _FLAGS.get(exc.field, "--" + exc.field.replace("_", "-"))
-        value = fields.get(exc.field)
-        raise InputError(flag, "" if value is None else str(value), exc.reason) from exc
+    progress = {} if args.progress is not None else {"progress": True}
+    return config_from_flags(args, TrainConfig, rename=_RENAME, **progress)
 
 
 def summary_line(row: dict) -> str:

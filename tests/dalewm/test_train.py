@@ -141,13 +141,20 @@ def test_a_non_finite_loss_stops_training_naming_step_and_term(tmp_path):
 
 
 def test_bad_configurations_are_input_errors(dots, tmp_path):
+    from pydantic import ValidationError
+
+    from dalewm.errors import field_named
+
     for kwargs, field in (({"variant": "lewm3"}, "variant"), ({"preset": "huge"}, "preset"),
                           ({"variant": "dalewm", "beta": -0.5}, "beta"), ({"variant": "lewm", "alpha": 0.1}, "alpha"),
                           ({"epochs": 0}, "epochs"), ({"lr": -1.0}, "lr"), ({"device": "tpu"}, "device"),
                           ({"batch_size": 0}, "batch_size")):
-        with pytest.raises(InputError) as err:
+        with pytest.raises(ValidationError) as err:  # a ValueError that names the field
             _cfg(dots, tmp_path / "x", **kwargs)
-        assert err.value.field == field
+        e = err.value.errors()[0]
+        named = e["loc"][0] if e["loc"] else field_named(e["msg"].removeprefix("Value error, "),
+                                                         TrainConfig.model_fields)[0]
+        assert named == field, e
     with pytest.raises(InputError) as err:
         fit(_cfg(dots, tmp_path / "x", preset="small"))
     assert err.value.field == "resolution" and "32px" in err.value.reason

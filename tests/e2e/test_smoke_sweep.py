@@ -39,7 +39,7 @@ def test_every_job_is_done_and_every_array_opens_with_xarray(smoke_store):
     assert tasks == {"tworoom", "reacher"}
     # the references: one evaluation per (dataset, reference), on the variants' episodes
     refs = sorted((r["config"]["task"], r["config"]["reference"]) for r in records.values()
-                  if r["kind"] == "evaluate" and "reference" in r["config"])
+                  if r["kind"] == "evaluate" and r["config"].get("reference") is not None)
     assert refs == sorted((t, n) for t in ("tworoom", "reacher") for n in ("oracle", "greedy", "random"))
     for task in ("tworoom", "reacher"):
         pairs = {json.dumps(store.stage(job_id, "evaluate").arrays["pairs"][1].tolist())

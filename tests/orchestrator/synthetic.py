@@ -14,7 +14,8 @@ import numpy as np
 from dalewm.diagnostics.real_cost import real_cost_stage
 from dalewm.results import StageResult
 from orchestrator.store import DONE, JobRecord, ResultStore, now, provenance
-from orchestrator.sweep import expand, parse_sweep
+from orchestrator.job_graph import expand
+from orchestrator.sweep import parse_sweep
 
 SWEEP = {
     "name": "synth", "task": "pusht", "preset": "tiny",
@@ -30,17 +31,17 @@ SEED_EFFECT = {0: 0.0, 1: 0.15, 2: -0.1, 3: 0.05}   # training seed -> offset sh
 
 def _rng(train_job, *salt: int) -> np.random.Generator:
     """Deterministic per (training seed, arm, salt): arms see different noise on the same units."""
-    arm = zlib.crc32(repr((train_job.config["variant"], train_job.config.get("beta"))).encode())
-    return np.random.default_rng([train_job.config["seed"], arm, *salt])
+    arm = zlib.crc32(repr((train_job.config.variant, train_job.config.beta)).encode())
+    return np.random.default_rng([train_job.config.seed, arm, *salt])
 
 
 def _shift(job) -> float:
-    return {"lewm": 0.0, "no_sigreg": -0.2}.get(job.config["variant"], job.config["beta"])
+    return {"lewm": 0.0, "no_sigreg": -0.2}.get(job.config.variant, job.config.beta)
 
 
 def train_stage(job) -> StageResult:
     r = StageResult("train")
-    epochs = np.arange(1, job.config["epochs"] + 1)
+    epochs = np.arange(1, job.config.epochs + 1)
     r.add_array("epoch", ("epoch",), epochs)
     r.add_array("loss_total", ("epoch",), 1.0 / epochs + _shift(job))
     r.add_array("loss_pred", ("epoch",), 0.5 / epochs)
@@ -49,19 +50,19 @@ def train_stage(job) -> StageResult:
 
 
 def evaluate_stage(job, train_job) -> StageResult:
-    rng = _rng(train_job, job.config["epoch"])
-    p = 0.3 + _shift(train_job) + SEED_EFFECT[train_job.config["seed"]]
+    rng = _rng(train_job, job.config.epoch)
+    p = 0.3 + _shift(train_job) + SEED_EFFECT[train_job.config.seed]
     return _success_stage(job, rng, p)
 
 
 def _success_stage(job, rng: np.random.Generator, p: float) -> StageResult:
     """An evaluation stage with success drawn at rate ``p`` for the job's seeds x episodes."""
-    success = (rng.random((len(job.config["seeds"]), job.config["episodes"])) < p).astype(np.int8)
+    success = (rng.random((len(job.config.seeds), job.config.episodes)) < p).astype(np.int8)
     r = StageResult("evaluate")
-    r.add_array("eval_seed", ("eval_seed",), np.asarray(job.config["seeds"]))
+    r.add_array("eval_seed", ("eval_seed",), np.asarray(job.config.seeds))
     r.add_array("success", ("eval_seed", "episode"), success)
     r.add_metric("online_success", 100.0 * success.mean(), success.size)
-    r.attrs["eval_seeds"] = list(job.config["seeds"])
+    r.attrs["eval_seeds"] = list(job.config.seeds)
     return r
 
 
@@ -70,7 +71,7 @@ REFERENCE_SUCCESS = {"oracle": 0.9, "greedy": 0.5, "random": 0.05}
 
 def reference_stage(job) -> StageResult:
     """A reference's evaluation: no training seed, no epoch, the same episodes as the variants."""
-    name = job.config["reference"]
+    name = job.config.reference
     rng = np.random.default_rng([zlib.crc32(name.encode()), 7])
     return _success_stage(job, rng, REFERENCE_SUCCESS[name])
 
@@ -78,15 +79,15 @@ def reference_stage(job) -> StageResult:
 def plan_real_stage(job, train_job, undefined: int | None = None, real_cost: str = "paper") -> StageResult:
     """``plan_real`` (or ``plan_real.pose``: against the pose cost, other numbers on the same pairs)."""
     pose = real_cost == "pose"
-    rng = _rng(train_job, 100 + 50 * pose, job.config["epoch"])
+    rng = _rng(train_job, 100 + 50 * pose, job.config.epoch)
     rho = np.clip(rng.normal(0.2 + 0.4 * pose, 0.1, len(PAIRS)) + _shift(train_job)
-                  + SEED_EFFECT[train_job.config["seed"]], -1, 1)
+                  + SEED_EFFECT[train_job.config.seed], -1, 1)
     if undefined is not None:
         rho[undefined] = np.nan
     r = real_cost_stage("plan_real", real_cost)
     r.add_array("pairs", ("pair", "pair_field"), PAIRS)
     r.add_array("spearman", ("pair",), rho)
-    r.add_array("real_distinct", ("pair",), np.full(len(PAIRS), 1 if job.config["task"] == "cube" else 8))
+    r.add_array("real_distinct", ("pair",), np.full(len(PAIRS), 1 if job.config.task == "cube" else 8))
     r.add_array("latent_cost", ("pair", "candidate"), rng.random((len(PAIRS), 8)))
     ok = np.isfinite(rho)
     r.add_metric("plan_real_spearman", rho[ok].mean(), int(ok.sum()))
@@ -95,7 +96,7 @@ def plan_real_stage(job, train_job, undefined: int | None = None, real_cost: str
 
 
 def margin_stage(job, train_job, real_cost: str = "paper") -> StageResult:
-    rng = _rng(train_job, 300 + 50 * (real_cost == "pose"), job.config["epoch"])
+    rng = _rng(train_job, 300 + 50 * (real_cost == "pose"), job.config.epoch)
     r = real_cost_stage("margin", real_cost)
     r.add_array("pairs", ("pair", "pair_field"), PAIRS)
     for name, centre in (("p", 0.6), ("kappa", 1.0), ("tau_a", 0.3)):
@@ -106,7 +107,7 @@ def margin_stage(job, train_job, real_cost: str = "paper") -> StageResult:
 
 
 def cost_range_stage(train_job) -> StageResult:
-    ratio = np.full(len(PAIRS), 1.005 if train_job.config["variant"] == "no_sigreg" else 4.0)
+    ratio = np.full(len(PAIRS), 1.005 if train_job.config.variant == "no_sigreg" else 4.0)
     r = StageResult("cost_range_ratio")
     r.add_array("pairs", ("pair", "pair_field"), PAIRS)
     r.add_array("ratio", ("pair",), ratio)
@@ -127,18 +128,18 @@ def fill(store_dir, undefined_in_lewm: int | None = None, sweep: dict = SWEEP,
         stages = []
         if job.kind == "train":
             stages = [train_stage(job)]
-        elif job.kind == "evaluate" and "reference" in job.config:
+        elif job.kind == "evaluate" and job.config.is_reference:
             stages = [reference_stage(job)]
         elif job.kind == "evaluate":
-            stages = [evaluate_stage(job, by[job.config["train"]])]
+            stages = [evaluate_stage(job, by[job.config.train])]
         elif job.kind == "diagnose":
-            t = by[job.config["train"]]
-            und = undefined_in_lewm if t.config["variant"] == "lewm" else None
+            t = by[job.config.train]
+            und = undefined_in_lewm if t.config.variant == "lewm" else None
             stages = [plan_real_stage(job, t, und), cost_range_stage(t)]
             if pose:
                 stages += [plan_real_stage(job, t, real_cost="pose"), margin_stage(job, t),
                            margin_stage(job, t, "pose")]
-        store.add(JobRecord(job.id, job.kind, job.label, job.config, list(job.deps), DONE, now(), now(), 0.1,
+        store.add(JobRecord(job.id, job.kind, job.label, job.config.to_dict(), list(job.deps), DONE, now(), now(), 0.1,
                             provenance=provenance()), stages)
     store.flush()
     return store, graph

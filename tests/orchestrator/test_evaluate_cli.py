@@ -75,7 +75,7 @@ def test_bad_input_is_one_line_and_exit_2(no_ray, tiny_tworoom, tmp_path, capsys
     assert "no such file" in _bad(capsys, [*base, "--checkpoint", str(tmp_path / "missing.ckpt")])
     (tmp_path / "junk.ckpt").write_bytes(b"not a checkpoint")
     assert "junk.ckpt" in _bad(capsys, [*base, "--checkpoint", str(tmp_path / "junk.ckpt")])
-    assert "repeats a seed" in _bad(capsys, [*base, "--model", "oracle", "--eval-seeds", "1", "1"])
+    assert "must list distinct seeds" in _bad(capsys, [*base, "--model", "oracle", "--eval-seeds", "1", "1"])
     assert "--samples" in _bad(capsys, [*base, "--model", "oracle", "--samples", "0"])
 
 

@@ -12,7 +12,7 @@ from dalewm.planning.references import REFERENCES
 from orchestrator.cli import main
 from orchestrator.query import compare, filter_rows, load_rows, parse_where
 from orchestrator.report import write_report
-from orchestrator.sweep import is_reference_job
+from orchestrator.job_graph import is_reference_job
 from tests.orchestrator.synthetic import fill
 
 
@@ -26,7 +26,7 @@ def _reference_success(store, graph) -> dict[str, np.ndarray]:
     out = {}
     for job in graph.of_kind("evaluate"):
         if is_reference_job(job):
-            out[job.config["reference"]] = np.asarray(store.stage(job.id, "evaluate").arrays["success"][1], dtype=float)
+            out[job.config.reference] = np.asarray(store.stage(job.id, "evaluate").arrays["success"][1], dtype=float)
     return out
 
 

@@ -8,7 +8,8 @@ import time
 
 from orchestrator.scheduler import BLOCKED, Demand, Outcome, Scheduler
 from orchestrator.store import DONE, FAILED, ResultStore
-from orchestrator.sweep import expand, parse_sweep
+from orchestrator.job_graph import expand
+from orchestrator.sweep import parse_sweep
 from tests.orchestrator.synthetic import SWEEP
 
 

@@ -10,7 +10,8 @@ import yaml
 
 from dalewm.errors import InputError
 from dalewm.planning.references import REFERENCES
-from orchestrator.sweep import VARIANT_WEIGHTS, expand, is_reference_job, load_sweep, parse_sweep
+from orchestrator.job_graph import expand, is_reference_job
+from orchestrator.sweep import VARIANT_WEIGHTS, load_sweep, parse_sweep
 
 SWEEPS = Path(__file__).resolve().parents[2] / "sweeps"
 
@@ -58,10 +59,10 @@ def test_beta_sweep_has_the_issue_shape():
     graph = expand(sweep)
     trains = graph.of_kind("train")
     assert len(trains) == (1 + 3) * 3
-    assert sorted({j.config["beta"] for j in trains if j.config["variant"] == "dalewm"}) == [0.03, 0.1, 0.3]
+    assert sorted({j.config.beta for j in trains if j.config.variant == "dalewm"}) == [0.03, 0.1, 0.3]
     ev = graph.of_kind("evaluate")[0].config
-    assert (ev["episodes"], ev["seeds"], ev["cem"]["samples"]) == (50, [0, 1, 2], 300)
-    assert graph.of_kind("diagnose")[0].config["run"] == ["plan_real", "cem_stage"]
+    assert (ev.episodes, ev.seeds, ev.cem.samples) == (50, [0, 1, 2], 300)
+    assert graph.of_kind("diagnose")[0].config.run == ["plan_real", "cem_stage"]
 
 
 def test_expansion_orders_jobs_after_their_inputs_and_crosses_grids():
@@ -73,8 +74,8 @@ def test_expansion_orders_jobs_after_their_inputs_and_crosses_grids():
     kinds = Counter(j.kind for j in graph.jobs)
     # 3 arms x 2 seeds x 2 checkpoints, plus the 3 references once for the dataset
     assert kinds == {"collect": 1, "train": 3 * 2, "evaluate": 3 * 2 * 2 + 3, "diagnose": 3 * 2 * 2, "aggregate": 1}
-    lewm = [j for j in graph.of_kind("train") if j.config["variant"] == "lewm"][0].config
-    assert (lewm["lambda_sig"], lewm["alpha"], lewm["beta"]) == (0.09, 0.0, 0.0)
+    lewm = [j for j in graph.of_kind("train") if j.config.variant == "lewm"][0].config
+    assert (lewm.lambda_sig, lewm.alpha, lewm.beta) == (0.09, 0.0, 0.0)
     assert graph.resolutions == {"pusht": 32}  # the tiny preset's resolution
 
 
@@ -95,16 +96,16 @@ def test_references_run_once_per_dataset_with_ids_that_ignore_the_variants():
     graph = expand(parse_sweep({**BASE, "tasks": ["pusht", "tworoom"], "task": None,
                                 "dataset": {"episodes": 80, "max_steps": 40}}, "t.yaml"))
     refs = [j for j in graph.of_kind("evaluate") if is_reference_job(j)]
-    collects = {j.config["task"]: j.id for j in graph.of_kind("collect")}
-    assert sorted((j.config["task"], j.config["reference"]) for j in refs) == sorted(
+    collects = {j.config.task: j.id for j in graph.of_kind("collect")}
+    assert sorted((j.config.task, j.config.reference) for j in refs) == sorted(
         (t, r) for t in ("pusht", "tworoom") for r in ("oracle", "greedy", "random"))
     for j in refs:
-        assert j.deps == (collects[j.config["task"]],) and "train" not in j.config and "epoch" not in j.config
-        assert ("cem" in j.config) == (j.config["reference"] == "oracle")  # only the oracle plans
+        assert j.deps == (collects[j.config.task],) and j.config.train is None and j.config.epoch is None
+        assert (j.config.cem is not None) == (j.config.reference == "oracle")  # only the oracle plans
         variant_jobs = [v for v in graph.of_kind("evaluate") if not is_reference_job(v)
-                        and v.config["task"] == j.config["task"]]
-        assert (j.config["episodes"], j.config["seeds"], j.config["budget"]) == (
-            variant_jobs[0].config["episodes"], variant_jobs[0].config["seeds"], variant_jobs[0].config["budget"])
+                        and v.config.task == j.config.task]
+        assert (j.config.episodes, j.config.seeds, j.config.budget) == (
+            variant_jobs[0].config.episodes, variant_jobs[0].config.seeds, variant_jobs[0].config.budget)
     assert set(graph.of_kind("aggregate")[0].deps) >= {j.id for j in refs}
     # the references' ids depend on the dataset and the evaluation alone: not on variants, seeds or epochs
     other = expand(parse_sweep({**BASE, "tasks": ["pusht", "tworoom"], "task": None,
@@ -113,7 +114,7 @@ def test_references_run_once_per_dataset_with_ids_that_ignore_the_variants():
     assert {j.id for j in other.of_kind("evaluate") if is_reference_job(j)} == {j.id for j in refs}
     # an evaluation change makes new reference jobs; an empty list turns them off; variant jobs keep their ids
     fewer = expand(parsed(evaluate={**BASE["evaluate"], "references": ["greedy"]}))
-    assert [j.config["reference"] for j in fewer.of_kind("evaluate") if is_reference_job(j)] == ["greedy"]
+    assert [j.config.reference for j in fewer.of_kind("evaluate") if is_reference_job(j)] == ["greedy"]
     off = expand(parsed(evaluate={**BASE["evaluate"], "references": []}))
     assert not [j for j in off.of_kind("evaluate") if is_reference_job(j)]
     assert {j.id for j in off.jobs if j.kind != "aggregate"} == {
@@ -126,7 +127,7 @@ def test_references_run_once_per_dataset_with_ids_that_ignore_the_variants():
 def test_unknown_or_repeated_references_are_refused():
     err = refused({**BASE, "evaluate": {**BASE["evaluate"], "references": ["oracle", "expert"]}},
                   "evaluate.references[1]")
-    assert "unknown reference 'expert'" in str(err) and "oracle, greedy, random" in str(err)
+    assert "unknown reference 'expert'" in str(err) and "'oracle', 'greedy' or 'random'" in str(err)
     refused({**BASE, "evaluate": {**BASE["evaluate"], "references": ["greedy", "greedy"]}}, "evaluate.references")
     refused({**BASE, "evaluate": {**BASE["evaluate"], "references": "greedy"}}, "evaluate.references")
     assert parsed().evaluate.references == ["oracle", "greedy", "random"]  # the default

@@ -25,7 +25,7 @@ def _write(tmp_path, data) -> Path:
     ({**SWEEP, "extra": 1}, "extra: unknown key"),
     ({**SWEEP, "variants": {"lewm": {}, "magic": {}}}, "variants.magic: unknown variant"),
     ({**SWEEP, "task": "mars"}, "task: unknown task 'mars'"),
-    ({**SWEEP, "evaluate": {"episodes": -1}}, "evaluate.episodes: must not be negative"),
+    ({**SWEEP, "evaluate": {"episodes": -1}}, "evaluate.episodes: must be at least 1"),
     ({**SWEEP, "evaluate": {"references": ["oracle", "expert"]}}, "evaluate.references[1]: unknown reference"),
 ])
 def test_bad_sweep_files_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, data, expect):

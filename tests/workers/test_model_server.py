@@ -10,11 +10,11 @@ import torch
 
 from dalewm.data.dataset import split_episodes
 from dalewm.envs import make
+from dalewm.observations import Observations
 from dalewm.planning.actions import task_normalizer
 from dalewm.planning.cem import CEMConfig
 from dalewm.planning.oracle import OracleWorldModel
 from dalewm.planning.planner import plan_requests
-from dalewm.planning.protocol import Observations
 from dalewm.planning.requests import PlanRequest
 
 CFG = CEMConfig(samples=32, iterations=4, elites=5, horizon=2, receding_horizon=2)

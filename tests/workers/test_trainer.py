@@ -6,11 +6,12 @@ import pytest
 import torch
 
 from dalewm.train import TrainResult
+from dalewm.training.config import TrainConfig
 
 
 def _cfg(ds, out, **kw):
-    return {"dataset": str(ds.path), "out": str(out), "variant": "lewm", "preset": "tiny", "epochs": 1,
-            "max_steps_per_epoch": 2, "max_val_steps": 1} | kw
+    return TrainConfig(**({"dataset": str(ds.path), "out": str(out), "variant": "lewm", "preset": "tiny", "epochs": 1,
+                           "max_steps_per_epoch": 2, "max_val_steps": 1} | kw))
 
 
 def test_train_job_on_cpu_and_a_finished_run_is_returned_not_retrained(ray_session, tiny_tworoom, tmp_path):
@@ -24,7 +25,7 @@ def test_train_job_on_cpu_and_a_finished_run_is_returned_not_retrained(ray_sessi
     again = TrainResult.from_dict(ray_session.get(train_job.options(num_gpus=0).remote(cfg)))
     assert again.losses == result.losses and result.checkpoints[1].stat().st_mtime_ns == stamp
     with pytest.raises(Exception, match="holds a finished training run of another configuration"):
-        ray_session.get(train_job.options(num_gpus=0).remote(cfg | {"seed": 1}))
+        ray_session.get(train_job.options(num_gpus=0).remote(cfg.model_copy(update={"seed": 1})))
 
 
 def test_train_job_uses_the_gpu_ray_assigns(ray_session, tiny_tworoom, tmp_path):

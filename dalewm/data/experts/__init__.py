@@ -34,7 +34,7 @@ POLICIES: dict[tuple[str, str], str] = {
 
 # Default episode length (raw steps) per task.
 EPISODE_LIMITS: dict[str, int] = {
-    "pusht": 400,    # the half-pace PushT expert succeeds in about 100 steps and then stops (its done())
+    "pusht": 600,    # the PushT expert (pace 0.35) succeeds in about 160 steps and then stops (its done())
     "tworoom": 100,  # two or three room-to-room walks
     "reacher": 200,
     "cube": 200,     # OGBench's cube-single episode length

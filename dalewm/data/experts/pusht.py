@@ -35,7 +35,7 @@ import numpy as np
 
 from dalewm.envs.pusht import AGENT_RADIUS, BAR_BOX, GOAL_POSE, STEM_BOX, PushT, agent_path
 
-EPISODE_LIMIT = 400           # raw steps (40 s at 10 Hz): room for the half-pace expert's longer episodes
+EPISODE_LIMIT = 600           # raw steps (60 s at 10 Hz): room for the slow expert's longer episodes
 ANGLE_WEIGHT = 60.0           # world units of position error worth one radian of angle error
 STEP_COST = 0.5               # cost per raw step spent, so that short primitives win ties
 PUSH_LENGTH = 12.0            # agent displacement per push step
@@ -48,11 +48,11 @@ HULL_MARGIN = AGENT_RADIUS + 7.0
 LOOKAHEAD_BRANCHES = 4
 DONE_ERROR = 10.0             # pose error at which an episode counts as finished (well inside success)
 DEFAULT_NOISE = 0.1           # action-noise std used for data collection
-DEFAULT_PACE = 0.5            # speed of pushes and approaches, as a fraction of the lengths above
-# Half pace: at full pace the expert turned the T by a median 0.76 rad in the 24 steps between an
+DEFAULT_PACE = 0.35           # speed of pushes and approaches, as a fraction of the lengths above
+# Pace 0.35: at full pace the expert turned the T by a median 0.76 rad in the 24 steps between an
 # evaluation start and its goal, and the oracle planner (pose cost, the paper's CEM and 50-step budget)
-# solved 19 of 60 of those episodes; at half pace the goals lie about half as far and it solves 48 of 60
-# (README, Data: the PushT protocol is not calibrated to the 90% it should reach yet).
+# solved 19 of 60 of those episodes; at half pace 48 of 60; at pace 0.35 the goals lie about a third as
+# far and the oracle reaches the 90% an evaluation's ceiling must (README, Data: goal difficulty).
 
 # The T's outline (CoG frame) as edges (start, end, outward normal); see dalewm.envs.pusht.
 _T_OUTLINE = (

@@ -46,7 +46,7 @@ def test_registry_is_a_plain_dict_that_extends():
 
 
 def test_episode_limits():
-    assert episode_limit("pusht") == PUSHT_LIMIT == 400
+    assert episode_limit("pusht") == PUSHT_LIMIT == 600
     assert set(EPISODE_LIMITS) == {"pusht", "tworoom", "reacher", "cube"}
     assert all(episode_limit(t) > 25 for t in EPISODE_LIMITS)  # evaluation goals are 24 rows ahead
 

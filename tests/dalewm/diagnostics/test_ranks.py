@@ -182,7 +182,7 @@ def test_plan_real_and_cem_stage_results_count_cube_style_ties():
     from dalewm.diagnostics.config import DiagnosticsConfig
     from dalewm.diagnostics.pairs import PairSet
     from dalewm.diagnostics.plan_real import ScoredPopulation, plan_real_result
-    from dalewm.planning.protocol import Observations
+    from dalewm.observations import Observations
 
     rng = np.random.default_rng(11)
     p, n = 5, 64

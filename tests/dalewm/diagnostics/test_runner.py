@@ -67,7 +67,7 @@ def test_every_diagnostic_reports_its_spec_metrics_and_repeats_exactly(tiny_twor
         if "pairs" in res.arrays:
             assert res.arrays["pairs"][0] == ("pair", "pair_field")
     assert a["probes"].metrics["probe_r2_state"].value == pytest.approx(1.0)  # the oracle latent IS the state
-    other_seed = run_local_spec(["plan_real"], spec, tiny_tworoom, dataclasses.replace(SMALL, seed=1))
+    other_seed = run_local_spec(["plan_real"], spec, tiny_tworoom, SMALL.model_copy(update={"seed": 1}))
     assert not np.array_equal(other_seed["plan_real"].arrays["pairs"][1], a["plan_real"].arrays["pairs"][1])
 
 

@@ -13,7 +13,8 @@ from dalewm.errors import InputError
 from dalewm.model.checkpoint import initialise_from, load_checkpoint, save_checkpoint
 from dalewm.model.config import PRESETS, resolve_weights
 from dalewm.model.world_model import LeWorldModel
-from dalewm.planning.protocol import Observations, WorldModel, latent_goal_cost
+from dalewm.observations import Observations
+from dalewm.planning.protocol import WorldModel, latent_goal_cost
 
 TINY = PRESETS["tiny"]
 NORM = NormStats(np.array([0.1, -0.2]), np.array([0.5, 0.7]), np.array([1.0, 2.0]), np.array([3.0, 4.0]))

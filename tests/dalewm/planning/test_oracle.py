@@ -10,10 +10,11 @@ import torch
 
 from dalewm.data.normalization import NormStats
 from dalewm.envs import make, rollout_batch
+from dalewm.observations import Observations
 from dalewm.planning.cem import CEMConfig
 from dalewm.planning.oracle import OracleWorldModel
 from dalewm.planning.planner import plan_requests
-from dalewm.planning.protocol import Observations, latent_goal_cost
+from dalewm.planning.protocol import latent_goal_cost
 from dalewm.planning.requests import PlanRequest
 
 NORM = NormStats(action_mean=np.array([0.1, -0.2]), action_std=np.array([0.5, 0.4]),

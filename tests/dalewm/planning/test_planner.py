@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from dalewm.data.normalization import ActionNormalizer
+from dalewm.observations import Observations
 from dalewm.planning.cem import CEMConfig
 from dalewm.planning.planner import LocalPlanner, plan_mixed, plan_requests
-from dalewm.planning.protocol import Observations
 from dalewm.planning.requests import PlanRequest
 
 CFG = CEMConfig(samples=24, iterations=4, elites=4, horizon=3, receding_horizon=2)

@@ -14,11 +14,11 @@ import torch
 from dalewm.data.normalization import ActionNormalizer, NormStats
 from dalewm.diagnostics.access import LocalModel
 from dalewm.envs import TASK_NAMES, make
+from dalewm.observations import Observations
 from dalewm.planning.actions import task_normalizer
 from dalewm.planning.cem import CEMConfig
 from dalewm.planning.planner import plan_requests
 from dalewm.planning.projection import clipped_fraction, project_blocks, projector
-from dalewm.planning.protocol import Observations
 from dalewm.planning.requests import PlanRequest
 
 CFG = CEMConfig(samples=32, iterations=3, elites=4, horizon=2, receding_horizon=2)

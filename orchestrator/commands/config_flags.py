@@ -1,0 +1,93 @@
+"""Command-line flags generated from a dalewm config, and the config built back from them.
+
+Why: a config field is declared once (its type, default and docstring in dalewm); ``orchestrator
+train``, ``collect``, ``evaluate`` and ``diagnose`` get one flag per field from it, so a new field is a
+new flag without an edit here. ``--max-steps-per-epoch`` is ``max_steps_per_epoch``; booleans are
+``--x/--no-x``; a field given no flag keeps the config's default. A bad value is one InputError naming
+the flag.
+"""
+
+from __future__ import annotations
+
+import argparse
+import types
+import typing
+from typing import Any, Literal, Union, get_args, get_origin
+
+from pydantic import ValidationError
+
+from dalewm.errors import InputError, field_named
+
+
+def flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _base(annotation) -> tuple[Any, bool]:
+    """(the annotation without None, whether None is allowed)."""
+    if get_origin(annotation) in (Union, types.UnionType):
+        args = [a for a in get_args(annotation) if a is not type(None)]
+        return (args[0] if len(args) == 1 else annotation), len(args) < len(get_args(annotation))
+    return annotation, False
+
+
+def _scalar(tp) -> Any:
+    if tp in (int, float, str):
+        return tp
+    if get_origin(tp) is typing.Annotated:
+        return _scalar(get_args(tp)[0])
+    return None
+
+
+def add_config_flags(parser: argparse.ArgumentParser, config: type, *, skip: tuple[str, ...] = (),
+                     rename: dict[str, str] | None = None, required: tuple[str, ...] = (),
+                     prefix: str = "") -> None:
+    """One flag per scalar, Literal, bool or list-of-scalar field of ``config`` (nested configs are skipped:
+    give them their own call with a ``prefix``); the help text is the field's docstring."""
+    rename = rename or {}
+    for name, info in config.model_fields.items():
+        if name in skip:
+            continue
+        tp, optional = _base(info.annotation)
+        default = None if info.is_required() else info.get_default(call_default_factory=True)
+        text = " ".join((info.description or "").split()).replace("%", "%%")
+        if default is not None and name not in required:
+            text += f" (default: {default})"
+        kw: dict[str, Any] = {"dest": prefix + name, "default": None, "help": text}
+        names = [rename.get(name, flag(name))]
+        if tp is bool:
+            parser.add_argument(*names, action=argparse.BooleanOptionalAction, **kw)
+            continue
+        if get_origin(tp) is Literal:  # checked by the config, so a bad choice is one line like any other
+            kw["metavar"] = "{" + ",".join(map(str, get_args(tp))) + "}"
+        elif get_origin(tp) is list and _scalar(get_args(tp)[0]) is not None:
+            kw.update(type=_scalar(get_args(tp)[0]), nargs="+", metavar=name.upper())
+        elif _scalar(tp) is not None:
+            kw["type"] = _scalar(tp)
+        else:
+            continue  # a nested config or a mapping: not a flag
+        parser.add_argument(*names, required=name in required, **kw)
+
+
+def config_from_flags(args: argparse.Namespace, config: type, *, prefix: str = "",
+                      rename: dict[str, str] | None = None, **values):
+    """``config`` from the flags given (others keep their defaults) and ``values``; a bad value is an
+    InputError naming its flag."""
+    rename = rename or {}
+    given = {name: getattr(args, prefix + name) for name in config.model_fields
+             if getattr(args, prefix + name, None) is not None}
+    given.update(values)
+    try:
+        return config(**given)
+    except ValidationError as exc:
+        err = exc.errors(include_url=False)[0]
+        name = str(err["loc"][0]) if err["loc"] else ""
+        reason = str(err["msg"]).removeprefix("Value error, ")
+        if err["type"] == "literal_error":
+            reason = f"unknown {name.replace('_', ' ')}; known: {err['ctx']['expected']}"
+        if not name:  # a check across fields names the field it is about
+            name, reason = field_named(reason, config.model_fields)
+            name = name or ""
+        where = rename.get(name, flag(name)) if name else config.__name__
+        value = given.get(name)
+        raise InputError(where, "" if value is None else str(value), reason) from None

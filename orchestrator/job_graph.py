@@ -1,0 +1,270 @@
+"""The job graph of a sweep: job kinds, the typed configuration each job carries, expansion and identity.
+
+``expand`` turns a sweep into jobs: collect -> train -> (evaluate, diagnose) per chosen checkpoint ->
+aggregate, plus one evaluate job per (dataset, reference) for the references of
+``evaluate.references`` (the oracle and the model-free floors of ``dalewm.planning.references``),
+which need no training.
+
+Every job carries a typed configuration built from dalewm's own (``CollectConfig``, ``TrainSettings``,
+``EvaluationConfig`` with its ``CEMConfig``, ``DiagnosticsConfig``) plus the ids of the jobs it
+consumes; the workers receive those same objects. A job's id is the hash of that configuration (every
+field that changes its numbers, the ids of the jobs it consumes and the store format), never of
+resources or the sweep's name, so a re-run finds its finished jobs and a changed configuration gets
+new ids instead of mixing results.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from enum import StrEnum
+
+from pydantic import Field
+
+from dalewm.config import Config
+from dalewm.data.collect import CollectConfig
+from dalewm.diagnostics.config import DIAGNOSTICS, DiagnosticsConfig
+from dalewm.planning.cem import CEMConfig
+from dalewm.planning.evaluation import EvaluationConfig
+from dalewm.training.config import TrainConfig, TrainSettings
+from orchestrator.store import STORE_FORMAT
+from orchestrator.sweep import (DEFAULT_POLICY, VARIANT_WEIGHTS, WEIGHT_NAMES, Sweep, dataset_value,
+                                preset_resolution, variant_settings)
+
+
+class JobKind(StrEnum):
+    COLLECT = "collect"
+    TRAIN = "train"
+    EVALUATE = "evaluate"
+    DIAGNOSE = "diagnose"
+    AGGREGATE = "aggregate"
+
+
+class Arm(Config):
+    """What a training job trains: a variant and its complete loss weights (SPEC section 5)."""
+
+    variant: str
+    """lewm | no_sigreg | inverse_only | all_heads | dalewm"""
+    lambda_sig: float
+    """SIGReg weight"""
+    alpha: float
+    """inverse-head weight"""
+    beta: float
+    """goal-action-head weight"""
+    reward: float
+    """reward-head weight"""
+    value: float
+    """value-head weight"""
+
+    @property
+    def weights(self) -> dict[str, float]:
+        return {k: getattr(self, k) for k in WEIGHT_NAMES}
+
+    @property
+    def label(self) -> str:
+        """``variant`` or ``variant(beta=0.03)``: the weights that differ from the variant's defaults."""
+        base = VARIANT_WEIGHTS[self.variant]
+        diff = [f"{k}={getattr(self, k):g}" for k in WEIGHT_NAMES if float(getattr(self, k)) != float(base[k])]
+        return f"{self.variant}({','.join(diff)})" if diff else self.variant
+
+
+class TrainJob(TrainSettings, Arm):
+    """A training job: the sweep's TrainSettings for one arm (its fields), training seed and dataset."""
+
+    task: str
+    dataset: str
+    """the collect job whose dataset is trained on"""
+    preset: str
+    seed: int
+    split_seed: int
+
+    @property
+    def arm(self) -> Arm:
+        return Arm(**{k: getattr(self, k) for k in Arm.model_fields})
+
+    def train_config(self, dataset: str, out: str) -> TrainConfig:
+        """The TrainConfig a worker trains with: these settings on ``dataset`` into ``out``."""
+        return TrainConfig(**{k: getattr(self, k) for k in TrainSettings.model_fields}, dataset=dataset, out=out,
+                           variant=self.variant, alpha=self.alpha, beta=self.beta, lambda_sig=self.lambda_sig,
+                           preset=self.preset, seed=self.seed, split_seed=self.split_seed)
+
+
+class EvaluateJob(EvaluationConfig):
+    """An online evaluation of one checkpoint (``train``, ``epoch``) or of a ``reference``."""
+
+    task: str
+    dataset: str
+    """the collect job whose held-out episodes are played"""
+    split_seed: int
+    train: str | None = None
+    """the training job of the checkpoint (None for a reference)"""
+    epoch: int | None = None
+    reference: str | None = None
+    """oracle | greedy | random; None: a checkpoint"""
+    cem: CEMConfig | None = Field(default_factory=CEMConfig)
+    """the planner; None for a model-free reference (it does not plan)"""
+
+    @property
+    def is_reference(self) -> bool:
+        return self.reference is not None
+
+
+class DiagnoseJob(Config):
+    """The offline diagnostics of one checkpoint."""
+
+    task: str
+    dataset: str
+    train: str
+    epoch: int
+    split_seed: int
+    run: list[str]
+    diagnostics: DiagnosticsConfig
+
+
+class AggregateJob(Config):
+    """The paired statistics and report of one sweep."""
+
+    sweep: str
+    baseline: str
+
+
+CONFIG_TYPES: dict[JobKind, type[Config]] = {
+    JobKind.COLLECT: CollectConfig, JobKind.TRAIN: TrainJob, JobKind.EVALUATE: EvaluateJob,
+    JobKind.DIAGNOSE: DiagnoseJob, JobKind.AGGREGATE: AggregateJob,
+}
+
+
+@dataclass(frozen=True)
+class Job:
+    """A node of the job graph: its kind, typed configuration, id and the ids it consumes."""
+
+    kind: JobKind
+    config: Config               # one of CONFIG_TYPES[kind]; what the id hashes
+    deps: tuple[str, ...]        # upstream job ids
+    id: str
+    label: str                   # short human description for tables and the status view
+
+    def to_dict(self) -> dict:
+        return {"kind": str(self.kind), "config": self.config.to_dict(), "deps": list(self.deps), "id": self.id,
+                "label": self.label}
+
+
+def job_config(kind: str, config: dict) -> Config:
+    """A stored job's configuration (a record's ``config``) as its typed object."""
+    return CONFIG_TYPES[JobKind(kind)].model_validate(config)
+
+
+def canonical_json(obj) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def job_id(kind: JobKind, config: Config, deps: tuple[str, ...]) -> str:
+    """``<kind>-<16 hex>``: sha256 of the store format, the kind, the resolved config and upstream ids."""
+    payload = canonical_json({"format": STORE_FORMAT, "kind": str(kind), "config": config.to_dict(),
+                              "deps": sorted(deps)})
+    return f"{kind}-{hashlib.sha256(payload.encode()).hexdigest()[:16]}"
+
+
+def _make(kind: JobKind, config: Config, deps: tuple[str, ...], label: str) -> Job:
+    return Job(kind, config, deps, job_id(kind, config, deps), label)
+
+
+@dataclass(frozen=True)
+class JobGraph:
+    """The jobs of one sweep in dependency order (every job after the jobs it consumes)."""
+
+    sweep: Sweep
+    jobs: tuple[Job, ...]
+    resolutions: dict[str, int]
+
+    def by_id(self) -> dict[str, Job]:
+        return {j.id: j for j in self.jobs}
+
+    def of_kind(self, kind: JobKind) -> list[Job]:
+        return [j for j in self.jobs if j.kind == kind]
+
+    def sweep_id(self) -> str:
+        """Identity of the sweep's definition: its name and the set of its jobs."""
+        payload = canonical_json({"name": self.sweep.name, "jobs": sorted(j.id for j in self.jobs)})
+        return hashlib.sha256(payload.encode()).hexdigest()[:12]
+
+
+def expand(sweep: Sweep) -> JobGraph:
+    """collect (per task) -> train (variant x setting x seed) -> evaluate / diagnose (per checkpoint)
+    -> aggregate (the sweep's paired statistics and report); and per task one evaluate job per
+    reference, on the collected dataset alone (its id does not depend on the variants or seeds)."""
+    jobs: list[Job] = []
+    resolution = sweep.dataset.resolution or preset_resolution(sweep.preset)
+    settings = sweep.train.settings()
+    d = sweep.dataset
+    results: list[str] = []
+    resolutions = {}
+    for task in sweep.task_list:
+        resolutions[task] = resolution
+        collect = _make(JobKind.COLLECT, CollectConfig(
+            task=task, policy=dataset_value(d.policy, task) or DEFAULT_POLICY[task],
+            episodes=dataset_value(d.episodes, task), resolution=resolution, seed=d.seed,
+            max_steps=_max_steps(dataset_value(d.max_steps, task), task)), (), f"{task} data")
+        jobs.append(collect)
+        for variant, grid in sweep.variants.items():
+            for weights in variant_settings(variant, grid):
+                for seed in sweep.train.seeds:
+                    config = TrainJob(**settings.model_dump(), task=task, dataset=collect.id, variant=variant,
+                                      **weights, preset=sweep.preset, seed=seed, split_seed=d.split_seed)
+                    train = _make(JobKind.TRAIN, config, (collect.id,), f"{task} {config.arm.label} s{seed}")
+                    jobs.append(train)
+                    for job in checkpoint_jobs(sweep, train):
+                        jobs.append(job)
+                        results.append(job.id)
+        for job in reference_jobs(sweep, task, collect):
+            jobs.append(job)
+            results.append(job.id)
+    trains = [j.id for j in jobs if j.kind == JobKind.TRAIN]
+    jobs.append(_make(JobKind.AGGREGATE, AggregateJob(sweep=sweep.name, baseline=sweep.baseline),
+                      tuple(trains + results), f"{sweep.name} aggregate"))
+    return JobGraph(sweep, tuple(jobs), resolutions)
+
+
+def _max_steps(value: int | None, task: str) -> int:
+    from dalewm.data.experts import episode_limit
+
+    return int(value or episode_limit(task))
+
+
+def checkpoint_jobs(sweep: Sweep, train: Job) -> list[Job]:
+    """The evaluate and diagnose jobs of every chosen checkpoint of ``train``."""
+    c: TrainJob = train.config
+    out = []
+    for epoch in sweep.train.checkpoint_epochs():
+        common = {"task": c.task, "train": train.id, "dataset": c.dataset, "epoch": epoch, "split_seed": c.split_seed}
+        if sweep.evaluate is not None:
+            out.append(_make(JobKind.EVALUATE, EvaluateJob(**sweep.evaluate.evaluation().model_dump(), **common),
+                             (train.id,), f"{train.label} e{epoch} evaluate"))
+        if sweep.diagnostics.run:
+            out.append(_make(JobKind.DIAGNOSE, DiagnoseJob(
+                **common, run=[n for n in DIAGNOSTICS if n in sweep.diagnostics.run],
+                diagnostics=sweep.diagnostics_config()), (train.id,), f"{train.label} e{epoch} diagnose"))
+    return out
+
+
+def reference_jobs(sweep: Sweep, task: str, collect: Job) -> list[Job]:
+    """The evaluate jobs of the sweep's references on ``collect``'s dataset: the variants' episodes
+    (same episodes per seed, seeds and budget); only the oracle plans, so only its job names the CEM."""
+    ev = sweep.evaluate
+    if ev is None:
+        return []
+    out = []
+    for name in ev.references:
+        config = EvaluateJob(**ev.evaluation().model_dump(exclude={"cem"}), task=task, dataset=collect.id,
+                             reference=name, split_seed=sweep.dataset.split_seed,
+                             cem=ev.cem if name == "oracle" else None)
+        out.append(_make(JobKind.EVALUATE, config, (collect.id,), f"{task} {name} (reference) evaluate"))
+    return out
+
+
+def is_reference_job(job: Job | dict) -> bool:
+    """Whether an evaluate job evaluates a reference (no training job behind it)."""
+    if isinstance(job, Job):
+        return isinstance(job.config, EvaluateJob) and job.config.is_reference
+    return job.get("kind") == JobKind.EVALUATE and job.get("config", {}).get("reference") is not None

@@ -1,0 +1,37 @@
+"""The Python read path: a result store as a pandas DataFrame, for notebooks and for ``orchestrator query``.
+
+``open_store(path).frame(**where)`` has one row per (job, stage metric, epoch, evaluation seed) with the
+columns of ``orchestrator.query.COLUMNS`` (the sweep, the task, the arm as values: variant and
+weights, the training seed, the epoch, the evaluation seed, the metric, its real cost, value and n),
+the same rows ``orchestrator query --format csv`` prints. Missing values (a reference has no training
+seed, a per-seed row no undefined count) are ``None``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from orchestrator.query import COLUMNS, filter_rows, load_rows, parse_where
+from orchestrator.store import ResultStore
+
+
+class StoreReader:
+    """A result store opened for reading (never written)."""
+
+    def __init__(self, path: str | Path):
+        self.store = ResultStore(path)
+
+    def frame(self, metric: str | None = None, **where) -> pd.DataFrame:
+        """The store's rows, optionally one ``metric`` and ``column=value`` filters (``real_cost="pose"``,
+        ``variant="dalewm"``, ``epoch=2``; a value of None selects missing cells)."""
+        filters = parse_where([f"{k}={'' if v is None else v}" for k, v in where.items()])
+        rows = filter_rows(load_rows(self.store), metric, filters)
+        frame = pd.DataFrame([[r.get(c) for c in COLUMNS] for r in rows], columns=list(COLUMNS), dtype=object)
+        return frame.where(frame.notna(), None)
+
+
+def open_store(path: str | Path) -> StoreReader:
+    """Open the result store at ``path`` for reading (one clear error when there is none)."""
+    return StoreReader(path)
