@@ -15,6 +15,7 @@ the job's typed configuration (``orchestrator.job_graph``) and hand dalewm's con
 from __future__ import annotations
 
 import csv
+import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -232,7 +233,7 @@ KINDS: dict[JobKind, KindSpec] = {
 
 def runners(resources: Resources) -> dict:
     """kind -> runner(job, ctx), bound to the sweep's resources (what the scheduler calls)."""
-    return {kind: (lambda spec: lambda job, ctx: spec.run(job, ctx, resources))(spec) for kind, spec in KINDS.items()}
+    return {kind: functools.partial(spec.run, resources=resources) for kind, spec in KINDS.items()}
 
 
 def reusable(job: Job, record: dict) -> bool:

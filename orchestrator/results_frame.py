@@ -9,6 +9,7 @@ seed, a per-seed row no undefined count) are ``None``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import pandas as pd
@@ -23,10 +24,11 @@ class StoreReader:
     def __init__(self, path: str | Path):
         self.store = ResultStore(path)
 
-    def frame(self, metric: str | None = None, **where) -> pd.DataFrame:
-        """The store's rows, optionally one ``metric`` and ``column=value`` filters (``real_cost="pose"``,
-        ``variant="dalewm"``, ``epoch=2``; a value of None selects missing cells)."""
-        filters = parse_where([f"{k}={'' if v is None else v}" for k, v in where.items()])
+    def frame(self, metric: str | None = None, where: Sequence[str] = (), **columns) -> pd.DataFrame:
+        """The store's rows, optionally one ``metric`` and filters: ``column=value`` keywords
+        (``real_cost="pose"``, ``variant="dalewm"``, ``epoch=2``; None selects missing cells) and
+        ``where``, the CLI's ``KEY=VALUE`` strings."""
+        filters = parse_where([*where, *(f"{k}={'' if v is None else v}" for k, v in columns.items())])
         rows = filter_rows(load_rows(self.store), metric, filters)
         frame = pd.DataFrame([[r.get(c) for c in COLUMNS] for r in rows], columns=list(COLUMNS), dtype=object)
         return frame.where(frame.notna(), None)

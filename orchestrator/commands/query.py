@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dalewm.errors import InputError
 from orchestrator.commands.sweep import DEFAULT_STORE
 
 
@@ -16,13 +15,9 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from orchestrator.query import format_rows, parse_where
+    from orchestrator.query import format_rows
     from orchestrator.results_frame import open_store
 
-    where = dict(parse_where(args.where))
-    if len(where) != len(args.where):
-        repeated = [k for k in where if sum(w.startswith(k + "=") for w in args.where) > 1][0]
-        raise InputError("--where", repeated, "given twice")
-    frame = open_store(args.store).frame(args.metric, **where)
+    frame = open_store(args.store).frame(args.metric, where=args.where)
     print(format_rows(frame.to_dict("records"), args.format))
     return 0
