@@ -69,7 +69,7 @@ def main() -> int:
           f"{sum(first.job_s.values()):.1f} s: " + ", ".join(f"{k} {v:.1f}" for k, v in by_kind.items()) + ")")
     print(f"outside jobs          {overhead:8.1f} s  (Ray start-up {ray_start:.1f} s, scheduling gaps and "
           f"final flush {first.overhead_s:.1f} s)")
-    print(f"store writes          {store.write_s:8.2f} s  ({len(graph.jobs)} records, mostly during running jobs)")
+    print(f"store writes          {store.writer.write_s:8.2f} s  ({len(graph.jobs)} records, mostly during running jobs)")
     print(f"resumed run           {resumed:8.2f} s  (nothing to run: {again.counts()})")
     print(f"overhead share        {overhead / total:8.1%}  (target < 10%)")
     return 0 if first.exit_code == 0 else 1

@@ -34,7 +34,7 @@ from dalewm.model.checkpoint import initialise_from, load_checkpoint, save_check
 from dalewm.model.seeding import stream_seed
 from dalewm.model.sigreg import SIGReg
 from dalewm.model.world_model import LeWorldModel, state_fingerprint
-from dalewm.results import StageResult
+from dalewm.results import Metric, StageResult
 from dalewm.training.config import TrainConfig
 from dalewm.training.data import train_loader, val_loader
 from dalewm.training.module import NonFiniteLossError, WorldModelModule
@@ -77,7 +77,7 @@ class TrainResult:
             "stage": {"stage": self.stage.stage,
                       "arrays": {k: {"dims": list(d), "values": np.asarray(v).tolist()}
                                  for k, (d, v) in self.stage.arrays.items()},
-                      "metrics": {k: {"value": m.value, "n": m.n} for k, m in self.stage.metrics.items()},
+                      "metrics": {k: m.to_dict() for k, m in self.stage.metrics.items()},
                       "attrs": self.stage.attrs},
         }
 
@@ -87,8 +87,7 @@ class TrainResult:
         stage = StageResult(s["stage"], attrs=dict(s["attrs"]))
         for k, a in s["arrays"].items():
             stage.add_array(k, tuple(a["dims"]), np.asarray(a["values"]))
-        for k, m in s["metrics"].items():
-            stage.add_metric(k, m["value"], m["n"])
+        stage.metrics.update({k: Metric.from_dict(m) for k, m in s["metrics"].items()})
         return TrainResult(
             out=Path(d["out"]), config=dict(d["config"]), resolved=dict(d["resolved"]),
             checkpoints={int(k): Path(v) for k, v in d["checkpoints"].items()},

@@ -1,11 +1,13 @@
 """The front door: CLI, sweeps on Ray, the Zarr result store, statistics and reports.
 
-In Python, ``orchestrator.open_store(path).frame()`` is a store's rows as a pandas DataFrame.
+In Python, ``orchestrator.open_store(path).frame()`` is a store's rows as a pandas DataFrame and
+``.compare(baseline)`` its paired tests.
 """
 
 
 def open_store(path):
-    """A result store opened for reading: ``.frame(metric=None, **where)`` gives its rows (pandas)."""
+    """A result store opened for reading: ``.frame(metric=None, **where)`` gives its rows and
+    ``.compare(baseline, metric=None)`` its paired tests (pandas DataFrames)."""
     from orchestrator.results_frame import open_store as _open
 
     return _open(path)

@@ -62,11 +62,20 @@ class Arm(Config):
         return {k: getattr(self, k) for k in WEIGHT_NAMES}
 
     @property
-    def label(self) -> str:
-        """``variant`` or ``variant(beta=0.03)``: the weights that differ from the variant's defaults."""
+    def overrides(self) -> dict[str, float]:
+        """The weights that differ from the variant's defaults."""
         base = VARIANT_WEIGHTS[self.variant]
-        diff = [f"{k}={getattr(self, k):g}" for k in WEIGHT_NAMES if float(getattr(self, k)) != float(base[k])]
+        return {k: v for k, v in self.weights.items() if float(v) != float(base[k])}
+
+    @property
+    def label(self) -> str:
+        """``variant`` or ``variant(beta=0.03)``: a display name (never parsed back; the fields are the values)."""
+        diff = [f"{k}={v:g}" for k, v in self.overrides.items()]
         return f"{self.variant}({','.join(diff)})" if diff else self.variant
+
+    def sort_key(self) -> tuple:
+        """Variants in the SPEC's order, each variant's settings by their weights."""
+        return (list(VARIANT_WEIGHTS).index(self.variant), tuple(self.weights.values()))
 
 
 class TrainJob(TrainSettings, Arm):

@@ -15,6 +15,7 @@ import io
 import json
 import math
 from collections import defaultdict
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -30,25 +31,6 @@ COLUMNS = ("sweep", "task", "variant", "arm", "alpha", "beta", "lambda_sig", "re
            "train_seed", "epoch", "eval_seed", "metric", "real_cost", "value", "n", "undefined", "stage", "preset",
            "job")
 
-# metric -> (per-unit array in its stage, {dimension: label selected along it}, scale). A metric with no
-# entry (disp_action_spearman, the probes) is one number per checkpoint: its unit is the training seed.
-UNIT_SOURCES: dict[str, tuple[str, dict, float]] = {
-    "online_success": ("success", {}, 100.0),            # percent, like the stage's metric
-    "plan_real_spearman": ("spearman", {}, 1.0),
-    "cem_stage_spearman_random": ("spearman", {"stage": "random"}, 1.0),
-    "cem_stage_spearman_mid": ("spearman", {"stage": "mid"}, 1.0),
-    "cem_stage_spearman_elite": ("spearman", {"stage": "elite"}, 1.0),
-    "cost_range_ratio": ("ratio", {}, 1.0),
-    "elite_rho_mean": ("rho_mean", {}, 1.0),
-    "elite_rho_cv": ("rho_cv", {}, 1.0),
-    "elite_log_spread": ("log_spread", {}, 1.0),
-    "elite_pearson_log": ("pearson_log", {}, 1.0),
-    "margin_p": ("p", {}, 1.0),
-    "margin_kappa": ("kappa", {}, 1.0),
-    "margin_tau_a": ("tau_a", {}, 1.0),
-}
-UNIT_DIMS = ("eval_seed", "episode", "pair")
-
 
 @dataclass
 class Unit:
@@ -63,6 +45,7 @@ class Unit:
     variant: str
     arm: str
     weights: dict
+    arm_value: Arm | None   # the trained arm (variant and weights); None for a reference
     train_seed: int | None
     preset: str
     epoch: int | None
@@ -88,16 +71,22 @@ def _units(store: ResultStore) -> list[tuple[Unit, dict, dict]]:
                 continue
             if is_reference_job(job):
                 name = job["config"]["reference"]
-                out.append((Unit(sweep["name"], job["config"]["task"], name, name, {}, None,
+                out.append((Unit(sweep["name"], job["config"]["task"], name, name, {}, None, None,
                                  presets.get(job["config"]["task"]), None), job, rec))
                 continue
             train = job if job["kind"] == "train" else jobs[job["config"]["train"]]
             c = train["config"]
             arm = Arm(variant=c["variant"], **{k: c[k] for k in WEIGHT_NAMES})
-            unit = Unit(sweep["name"], c["task"], c["variant"], arm.label, arm.weights,
+            unit = Unit(sweep["name"], c["task"], c["variant"], arm.label, arm.weights, arm,
                         int(c["seed"]), c["preset"], job["config"].get("epoch"))
             out.append((unit, job, rec))
     return out
+
+
+def arm_values(store: ResultStore) -> dict[str, Arm]:
+    """Arm label -> the arm's values (variant and weights), for every trained arm in the store: what
+    compare and report select and order arms by, so that no label is parsed."""
+    return {unit.arm: unit.arm_value for unit, _, _ in _units(store) if unit.arm_value is not None}
 
 
 def _eval_seeds(job: dict, stage) -> list:
@@ -123,25 +112,6 @@ def _per_epoch_rows(unit: Unit, job: dict, stage) -> list[dict]:
     return rows
 
 
-def unit_array(stage, metric: str):
-    """(dims, values) of the per-unit values of ``metric`` in ``stage``, or None for a scalar metric."""
-    if metric not in UNIT_SOURCES or UNIT_SOURCES[metric][0] not in stage.arrays:
-        return None
-    name, select, scale = UNIT_SOURCES[metric]
-    dims, values = stage.arrays[name]
-    values = np.asarray(values, dtype=np.float64)
-    for dim, label in select.items():
-        labels = list(stage.attrs.get(f"{dim}s", []))
-        if dim not in dims or label not in labels:
-            return None
-        axis = dims.index(dim)
-        values = np.take(values, labels.index(label), axis=axis)
-        dims = dims[:axis] + dims[axis + 1:]
-    if not dims or not all(d in UNIT_DIMS for d in dims):
-        return None
-    return tuple(dims), values * scale
-
-
 def stage_real_cost(record: dict, stage: str) -> str | None:
     """The real cost a stored stage was measured against (the job record's ``real_costs``), or None."""
     return record.get("real_costs", {}).get(stage)
@@ -155,14 +125,14 @@ def load_rows(store: ResultStore) -> list[dict]:
             metrics = rec["metrics"].get(stage_name, {})
             rc = stage_real_cost(rec, stage_name)
             stage = store.stage(job["id"], stage_name) if (job["kind"] == "train" or any(
-                m in UNIT_SOURCES for m in metrics)) else None
+                "per_unit" in m for m in metrics.values())) else None
             if job["kind"] == "train":
                 per_epoch = _per_epoch_rows(unit, job, stage)
                 rows.extend(per_epoch)
                 if per_epoch:
                     continue
             for metric, m in metrics.items():
-                per = unit_array(stage, metric) if stage is not None else None
+                per = stage.per_unit(metric) if stage is not None else None
                 if per is not None and per[0] and per[0][0] == "eval_seed":
                     seeds = _eval_seeds(job, stage)
                     for i, s in enumerate(seeds):
@@ -257,15 +227,14 @@ def format_rows(rows: list[dict], fmt: str, columns: tuple[str, ...] = COLUMNS, 
 # Paired samples and comparisons
 # ---------------------------------------------------------------------------------------------------
 
-def unit_samples(store: ResultStore, metric: str | None = None) -> dict[tuple, dict[str, dict]]:
-    """(sweep, task, epoch, metric) -> arm -> {unit key: value}.
+def unit_rows(store: ResultStore, metric: str | None = None) -> Iterator[dict]:
+    """One row per unit of every metric of every evaluate and diagnose job (``frame(units=True)``).
 
-    A unit key names what was measured explicitly: (train seed, eval seed, episode) for online success,
-    (train seed, pair) for per-pair diagnostics, (train seed,) for a checkpoint-level scalar. The training
-    seed is the level above the units: the same units are measured under every training seed. A key may
-    also carry ``("real_cost", name)``; ``compare`` splits its tables by it.
+    A row carries the ``COLUMNS`` of its job and ``unit``: what the unit is, as explicit (name, value)
+    items: (eval seed, episode) for online success, (pair,) for per-pair diagnostics, named by
+    (episode, start, goal) where the stage stores its ``pairs``; () for a checkpoint-level scalar, whose
+    unit is the training seed. The per-unit values are the ones each metric declares (``PerUnit``).
     """
-    out: dict[tuple, dict[str, dict]] = defaultdict(lambda: defaultdict(dict))
     for unit, job, rec in _units(store):
         if job["kind"] == "train":
             continue
@@ -275,29 +244,46 @@ def unit_samples(store: ResultStore, metric: str | None = None) -> dict[tuple, d
             if not wanted:
                 continue
             stage = store.stage(job["id"], stage_name)
-            rc = stage_real_cost(rec, stage_name)
-            cost_key = [(REAL_COST_KEY, rc)] if rc is not None else []  # paper and pose never pair
+            base = {**unit.columns(), "real_cost": stage_real_cost(rec, stage_name), "stage": stage_name,
+                    "job": job["id"]}
             for m in wanted:
-                group = out[(unit.sweep, unit.task, unit.epoch, m)][unit.arm]
-                per = unit_array(stage, m)
+                per = stage.per_unit(m)
                 if per is None:
                     value = metrics[m]["value"]
-                    group[(("train_seed", unit.train_seed), *cost_key)] = math.nan if value is None else float(value)
+                    yield {**base, "eval_seed": None, "metric": m, "unit": (),
+                           "value": math.nan if value is None else float(value), "n": 1}
                     continue
                 dims, values = per
                 seeds = _eval_seeds(job, stage) if "eval_seed" in dims else None
                 start_goal = _start_goal(stage, dims)
                 for idx in np.ndindex(values.shape):
-                    key = [("train_seed", unit.train_seed)]
+                    key, eval_seed = [], None
                     for d, i in zip(dims, idx):
                         if d == "eval_seed" and seeds:
-                            key.append((d, seeds[i]))
+                            eval_seed = seeds[i]
+                            key.append((d, eval_seed))
                         elif start_goal is None:
                             key.append((d, int(i)))
                     if start_goal is not None:  # units named by what they are: (episode, start, goal)
                         key.append(("start_goal", tuple(int(v) for v in start_goal[idx])))
                         key.append(("index", tuple(int(i) for d, i in zip(dims, idx) if d != "eval_seed")))
-                    group[tuple(key + cost_key)] = float(values[idx])
+                    yield {**base, "eval_seed": eval_seed, "metric": m, "unit": tuple(key),
+                           "value": float(values[idx]), "n": 1}
+
+
+def unit_samples(store: ResultStore, metric: str | None = None,
+                 rows: Iterable[dict] | None = None) -> dict[tuple, dict[str, dict]]:
+    """(sweep, task, epoch, metric) -> arm -> {unit key: value}, from ``unit_rows`` (or given ``rows``).
+
+    A unit key is ``(("train_seed", seed), *row["unit"])``: the training seed is the level above the
+    units (the same units are measured under every training seed). A key also carries
+    ``("real_cost", name)`` where the metric has one; ``compare`` splits its tables by it.
+    """
+    out: dict[tuple, dict[str, dict]] = defaultdict(lambda: defaultdict(dict))
+    for row in unit_rows(store, metric) if rows is None else rows:
+        cost_key = [(REAL_COST_KEY, row["real_cost"])] if row["real_cost"] is not None else []  # never paired
+        key = (("train_seed", row["train_seed"]), *row["unit"], *cost_key)
+        out[(row["sweep"], row["task"], row["epoch"], row["metric"])][row["arm"]][key] = row["value"]
     return out
 
 
@@ -373,12 +359,13 @@ def compare(store: ResultStore, baseline: str, metric: str | None = None,
     uses ``("sweep", "task")``).
     """
     rows = []
+    arm_of = arm_values(store)
     for (sweep, task, epoch, m), all_arms in sorted(unit_samples(store, metric).items(), key=lambda kv: repr(kv[0])):
         for rc, arms in sorted(by_real_cost(all_arms).items(), key=lambda kv: repr(kv[0])):
             arms = {a: u for a, u in arms.items() if has_training_seed(u)}
             if not arms:
                 continue  # only references (no training seed, no epoch): nothing to pair
-            base_arms = [a for a in arms if a == baseline or a.startswith(baseline + "(")]
+            base_arms = [a for a in arms if arm_of[a].variant == baseline]
             if len(base_arms) != 1:
                 why = "no results" if not base_arms else f"several settings ({', '.join(base_arms)})"
                 rows.append(CompareRow(sweep, task, epoch, m, None, f"baseline {baseline!r}: {why}", rc))

@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.query import (CompareRow, _units, by_real_cost, compare, describe_family, holm_families,
-                                stage_real_cost, unit_noun, unit_samples)
+from orchestrator.query import (CompareRow, _units, arm_values, by_real_cost, compare, describe_family,
+                                holm_families, stage_real_cost, unit_noun, unit_samples)
 from orchestrator.stats import ACROSS_SEEDS, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, per_seed_means, summarize
 from orchestrator.store import ResultStore, now
 from dalewm.planning.references import REFERENCES, ROLES
@@ -32,17 +32,8 @@ from dalewm.planning.references import REFERENCES, ROLES
 SPEARMAN_EXCLUDED = {"cube": "tie-dominated real costs (random plans rarely touch the cube)"}
 SPEARMAN_METRICS = ("plan_real_spearman", "cem_stage_spearman_random", "cem_stage_spearman_mid",
                     "cem_stage_spearman_elite")
-PROBE_METRICS = ("probe_r2_state", "probe_r2_inverse_action", "probe_r2_goal_action", "probe_r2_reward",
-                 "probe_r2_value")
-OTHER_METRICS = ("cost_range_ratio", "disp_action_spearman", "elite_rho_mean", "elite_rho_cv", "elite_log_spread",
-                 "elite_pearson_log", "margin_p", "margin_kappa", "margin_tau_a")
-VARIANT_ORDER = ("lewm", "no_sigreg", "inverse_only", "all_heads", "dalewm")
+PROBES_STAGE = "probes"
 HOLM_NOTE = "Holm: across the task's family (Tests and Holm family)."
-
-
-def _arm_order(arm: str) -> tuple:
-    v = arm.split("(")[0]
-    return (VARIANT_ORDER.index(v) if v in VARIANT_ORDER else 99, arm)
 
 
 def _f(v, digits: int = 3, signed: bool = False) -> str:
@@ -70,6 +61,12 @@ class Tables:
 
     def __init__(self, store: ResultStore, sweeps: list[str] | None, baseline_of: dict[str, str]):
         self.samples = {k: v for k, v in unit_samples(store).items() if sweeps is None or k[0] in sweeps}
+        self.arm_of = arm_values(store)
+        self.stage_metrics: dict[str, dict[str, None]] = defaultdict(dict)  # stage -> its metrics, in stored order
+        for unit, job, rec in _units(store):
+            if job["kind"] != "train" and (sweeps is None or unit.sweep in sweeps):
+                for stage, metrics in rec.get("metrics", {}).items():
+                    self.stage_metrics[stage].update(dict.fromkeys(metrics))
         self.compare: dict[tuple, CompareRow] = {}
         self.errors: list[CompareRow] = []
         self.family: dict[tuple, list[CompareRow]] = defaultdict(list)   # (sweep, task) -> its Holm family
@@ -89,6 +86,20 @@ class Tables:
                 self.last_epoch[key] = epoch
             self.last_epoch.setdefault(key, epoch)
 
+    def probe_metrics(self) -> tuple[str, ...]:
+        return tuple(self.stage_metrics.get(PROBES_STAGE, {}))
+
+    def other_metrics(self) -> tuple[str, ...]:
+        """Every stored metric that no named table shows (a new diagnostic lands here by itself)."""
+        named = {"online_success", *SPEARMAN_METRICS, *self.probe_metrics()}
+        found = dict.fromkeys(m for metrics in self.stage_metrics.values() for m in metrics)
+        return tuple(m for m in found if m not in named)
+
+    def order(self, arm: str) -> tuple:
+        """Sort key of an arm label: trained arms by their values (SPEC variant order), references after."""
+        value = self.arm_of.get(arm)
+        return (0, value.sort_key(), arm) if value is not None else (1, (), arm)
+
     def tasks(self, sweep: str) -> list[str]:
         return sorted({k[1] for k in self.samples if k[0] == sweep})
 
@@ -96,7 +107,7 @@ class Tables:
         """The trained arms (variants and their settings); references are listed by ``references``."""
         arms = {a for k, v in self.samples.items() if k[0] == sweep and (task is None or k[1] == task) for a in v
                 if a not in REFERENCES}
-        return sorted(arms, key=_arm_order)
+        return sorted(arms, key=self.order)
 
     def references(self, sweep: str, task: str | None = None) -> list[str]:
         """The references measured in ``sweep`` (no training seed, no epoch), in ``REFERENCES`` order."""
@@ -168,7 +179,7 @@ class Tables:
         # (references without a training seed beside trained variants)
         by = overs if not set.intersection(*overs.values()) else {o: set(a) for o, a in arms.items()}
         return "± is the std over " + "; over ".join(
-            f"{what.get(o, o)} ({', '.join(sorted(ms, key=_arm_order) if by is not overs else sorted(ms))})"
+            f"{what.get(o, o)} ({', '.join(sorted(ms, key=self.order) if by is not overs else sorted(ms))})"
             for o, ms in sorted(by.items())) + "."
 
     def test_note(self, sweep: str, task: str | None = None) -> str:
@@ -397,7 +408,7 @@ def _support_section(t: Tables, store: ResultStore, sweep: str) -> list[str]:
                              "excluded: " + SPEARMAN_EXCLUDED[unit.task] if unit.task in SPEARMAN_EXCLUDED else ""])
     if not rows:
         return []
-    rows.sort(key=lambda r: (r[0], _arm_order(r[1]), r[2], r[3]))
+    rows.sort(key=lambda r: (r[0], t.order(r[1]), r[2], r[3]))
     return ["### Spearman support", "",
             "Pairs whose latent or real cost vector is constant are undefined; pairs with fewer than the "
             "configured number of distinct real costs are low-support.", "",
@@ -405,11 +416,10 @@ def _support_section(t: Tables, store: ResultStore, sweep: str) -> list[str]:
 
 
 def _sensitivity_section(t: Tables, sweep: str, weight: str, baseline: str) -> list[str]:
-    arms = [a for a in t.arms(sweep) if f"{weight}=" in a]
-    if not arms:
+    varied = {t.arm_of[a].variant for a in t.arms(sweep) if weight in t.arm_of[a].overrides}
+    if not varied:
         return []
-    defaults = {a.split("(")[0] for a in arms}
-    arms = sorted([a for a in t.arms(sweep) if a.split("(")[0] in defaults], key=_arm_order)
+    arms = [a for a in t.arms(sweep) if t.arm_of[a].variant in varied]
     rows = []
     for task in t.tasks(sweep):
         for arm in arms:
@@ -522,7 +532,7 @@ def _learning_figure(t: Tables, sweep: str, out: Path) -> Path | None:
     return path
 
 
-def _loss_figure(store: ResultStore, sweep: str, out: Path) -> Path | None:
+def _loss_figure(store: ResultStore, t: Tables, sweep: str, out: Path) -> Path | None:
     series = defaultdict(list)
     for unit, job, rec in _units(store):
         if unit.sweep == sweep and job["kind"] == "train" and "train" in rec.get("stages", []):
@@ -535,7 +545,7 @@ def _loss_figure(store: ResultStore, sweep: str, out: Path) -> Path | None:
     tasks = sorted({k[0] for k in series})
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.2), squeeze=False)
     for ax, task in zip(axes[0], tasks):
-        for (tk, arm), curves in sorted(series.items(), key=lambda kv: _arm_order(kv[0][1])):
+        for (tk, arm), curves in sorted(series.items(), key=lambda kv: t.order(kv[0][1])):
             if tk != task:
                 continue
             n = min(len(c) for c in curves)
@@ -592,7 +602,7 @@ def _disp_figure(store: ResultStore, t: Tables, sweep: str, out: Path) -> Path |
     if not points:
         return None
     plt = _plt()
-    keys = sorted(points, key=lambda k: (k[0], _arm_order(k[1])))
+    keys = sorted(points, key=lambda k: (k[0], t.order(k[1])))
     fig, axes = plt.subplots(1, len(keys), figsize=(3.3 * len(keys), 3.1), squeeze=False)
     rng = np.random.default_rng(0)
     for ax, key in zip(axes[0], keys):
@@ -636,14 +646,15 @@ def write_report(store: ResultStore, out: str | Path, sweeps: list[str] | None =
                     + _spearman_section(tables, name, baseline) + _support_section(tables, store, name)
                     + _sensitivity_section(tables, name, "beta", baseline)
                     + _sensitivity_section(tables, name, "alpha", baseline)
-                    + _metric_grid(tables, name, PROBE_METRICS, "Probes against online success",
+                    + _metric_grid(tables, name, tables.probe_metrics(), "Probes against online success",
                                    "Affine ridge probe R² on frozen latents; p: Holm-adjusted primary test.", True)
-                    + _metric_grid(tables, name, OTHER_METRICS, "Other diagnostics",
-                                   "Cost range, elite geometry and margin are per pair, disp_action_spearman per "
-                                   "training seed; p: Holm-adjusted primary test.")
+                    + _metric_grid(tables, name, tables.other_metrics(), "Other diagnostics",
+                                   "Every stored diagnostic not in a table above; n counts its units (pairs for a "
+                                   "per-pair diagnostic, training seeds for one number per checkpoint); p: "
+                                   "Holm-adjusted primary test.")
                     + _learning_section(tables, name))
         lines += sections or ["No evaluated results yet.", ""]
-        figures = [f for f in (_learning_figure(tables, name, out), _loss_figure(store, name, out),
+        figures = [f for f in (_learning_figure(tables, name, out), _loss_figure(store, tables, name, out),
                                _probe_figure(tables, name, out), _disp_figure(store, tables, name, out)) if f]
         if figures:
             lines += ["### Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures] + [""]

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from orchestrator.query import COLUMNS, filter_rows, load_rows, parse_where
+from orchestrator.query import (COLUMNS, COMPARE_COLUMNS, compare, filter_rows, load_rows, parse_where,
+                                unit_rows)
 from orchestrator.store import ResultStore
 
 
@@ -24,13 +25,27 @@ class StoreReader:
     def __init__(self, path: str | Path):
         self.store = ResultStore(path)
 
-    def frame(self, metric: str | None = None, where: Sequence[str] = (), **columns) -> pd.DataFrame:
+    def frame(self, metric: str | None = None, where: Sequence[str] = (), units: bool = False,
+              **columns) -> pd.DataFrame:
         """The store's rows, optionally one ``metric`` and filters: ``column=value`` keywords
         (``real_cost="pose"``, ``variant="dalewm"``, ``epoch=2``; None selects missing cells) and
-        ``where``, the CLI's ``KEY=VALUE`` strings."""
+        ``where``, the CLI's ``KEY=VALUE`` strings. ``units=True``: one row per unit instead (episode,
+        pair, or training seed for a scalar), with a ``unit`` column naming it: the rows
+        ``compare`` and ``report`` pair on (``orchestrator.query.unit_rows``)."""
         filters = parse_where([*where, *(f"{k}={'' if v is None else v}" for k, v in columns.items())])
-        rows = filter_rows(load_rows(self.store), metric, filters)
-        frame = pd.DataFrame([[r.get(c) for c in COLUMNS] for r in rows], columns=list(COLUMNS), dtype=object)
+        rows = filter_rows(list(unit_rows(self.store, metric)) if units else load_rows(self.store), metric, filters)
+        names = [*COLUMNS, "unit"] if units else list(COLUMNS)
+        frame = pd.DataFrame([[r.get(c) for c in names] for r in rows], columns=names, dtype=object)
+        return frame.where(frame.notna(), None)
+
+
+    def compare(self, baseline: str, metric: str | None = None) -> pd.DataFrame:
+        """``orchestrator compare --format csv`` as a DataFrame: one row per (sweep, task, epoch, metric,
+        real cost, variant) paired against the ``baseline`` variant, Holm across the whole frame; a
+        table that could not be paired is a row with ``error`` set."""
+        rows = [r.to_dict() for r in compare(self.store, baseline, metric)]
+        frame = pd.DataFrame([[r.get(c) for c in COMPARE_COLUMNS] for r in rows], columns=list(COMPARE_COLUMNS),
+                             dtype=object)
         return frame.where(frame.notna(), None)
 
 

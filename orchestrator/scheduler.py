@@ -66,6 +66,7 @@ class RunSummary:
     wall_s: float
     job_s: dict[str, float]           # time inside each job function that ran
     intervals: list[tuple[float, float]] = field(default_factory=list)  # (start, end) of every job run
+    halted: str | None = None         # why no more jobs were admitted (the store's lock was lost)
 
     @property
     def busy_s(self) -> float:
@@ -90,7 +91,7 @@ class RunSummary:
 
     @property
     def exit_code(self) -> int:
-        return 1 if any(s in (FAILED, BLOCKED) for s in self.states.values()) else 0
+        return 1 if self.halted or any(s in (FAILED, BLOCKED) for s in self.states.values()) else 0
 
 
 def _headline(exc: BaseException) -> str:
@@ -106,8 +107,10 @@ class Scheduler:
     def __init__(self, graph: JobGraph, store: ResultStore, runners: dict[str, Runner],
                  demands: Callable[[Job], Demand], capacity: Demand, *, max_threads: int = 8,
                  reusable: Callable[[Job, dict], bool] | None = None,
-                 reads_store: Callable[[Job], bool] | None = None, view=None):
+                 reads_store: Callable[[Job], bool] | None = None, view=None,
+                 halt: Callable[[], str | None] | None = None):
         self.graph, self.store, self.runners = graph, store, runners
+        self.halt = halt or (lambda: None)  # a reason once this process may no longer write the store
         self.reads_store = reads_store or (lambda job: False)
         self.demands, self.capacity = demands, capacity
         self.max_threads = max_threads
@@ -159,18 +162,21 @@ class Scheduler:
             self.view.start(self)
         futures: dict[Future, Job] = {}
         in_use = Demand()
-        self.store.start_writer()
+        halted = None
+        self.store.writer.start()
         try:
             with ThreadPoolExecutor(max_workers=self.max_threads, thread_name_prefix="job") as pool:
                 while True:
                     self._block_failed_dependants()
-                    ready = [j for j in self.graph.jobs if self.states[j.id] == PENDING and self._deps_done(j)]
+                    halted = halted or self.halt()  # then running jobs finish and are recorded, no more start
+                    ready = [] if halted else [j for j in self.graph.jobs
+                                               if self.states[j.id] == PENDING and self._deps_done(j)]
                     for job in ready:
                         d = self.demands(job)
                         if not self._fits(d, in_use) or len(futures) >= self.max_threads:
                             continue
-                        if self.reads_store(job) and self.store.pending_writes():
-                            self.store.flush()  # the job reads other jobs' records
+                        if self.reads_store(job) and self.store.writer.pending():
+                            self.store.writer.flush()  # the job reads other jobs' records
                         in_use = Demand(in_use.cpus + d.cpus, in_use.gpus + d.gpus)
                         with self.lock:
                             self.states[job.id] = RUNNING
@@ -186,12 +192,12 @@ class Scheduler:
                         self._finish(job, fut.result())
         finally:
             try:
-                self.store.stop_writer()  # every record written before the sweep returns
+                self.store.writer.stop()  # every record written before the sweep returns
             finally:
                 if self.view is not None:
                     self.view.stop()
         return RunSummary(dict(self.states), dict(self.errors), time.monotonic() - t0, dict(self.job_s),
-                          [(max(a, t0) - t0, b - t0) for a, b in self.intervals])
+                          [(max(a, t0) - t0, b - t0) for a, b in self.intervals], halted)
 
     def _deps_done(self, job: Job) -> bool:
         return all(self.states[d] in (DONE, SKIPPED) for d in job.deps)
@@ -229,7 +235,7 @@ class Scheduler:
             provenance=provenance(outcome.device if outcome else None),
             outputs=outcome.outputs if outcome else {},
         )
-        self.store.add(record, outcome.stages if outcome else [])
+        self.store.writer.add(record, outcome.stages if outcome else [])
         with self.lock:
             self.states[job.id] = state
             self.progress.pop(job.id, None)

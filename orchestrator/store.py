@@ -2,19 +2,23 @@
 
 Layout (see ``LAYOUT`` for the README text)::
 
-    STORE/zarr.json                      root group; attrs.format = STORE_FORMAT ("dalewm-results/2")
+    STORE/zarr.json                      root group; attrs.format = STORE_FORMAT ("dalewm-results/3")
     STORE/jobs/<job id>/zarr.json        one group per finished or failed job: attrs = the job record
     STORE/jobs/<job id>/<stage>/...      one group per StageResult: arrays with dimension_names,
-                                         attrs.metrics {name: {value, n}}, attrs.result_attrs
+                                         attrs.metrics {name: {value, n[, per_unit]}}, attrs.result_attrs
     STORE/sweeps/<name>__<sweep id>/     one group per sweep definition: attrs = name, jobs, runs
     STORE/datasets/<collect job id>/     the collected dataset (its own Zarr group)
     STORE/checkpoints/<train job id>/    the training job's checkpoints (epoch_NNN.ckpt, NNN the epoch from 001)
     STORE/reports/<sweep name>/          the aggregate job's Markdown report and figures
     STORE/status.json                    the running orchestrator's live state (atomically replaced)
+    STORE/.writer.lock, .writer.json     the writer's lock and its holder record (``orchestrator.store_lock``)
 
 A job's group is assembled in ``STORE/.staging`` and renamed into ``jobs/`` only when every array and
 attribute is written, so a reader sees a record whole or not at all; records are buffered and written in
-blocks by one writer thread of the orchestrator. Nothing is consolidated: readers open groups with ``use_consolidated=False``.
+blocks by the store's one writer thread (``orchestrator.record_writer``). Nothing is consolidated: readers
+open groups with ``use_consolidated=False``. One process writes a store at a time, the holder of its
+``StoreLock``; whatever it finds in ``.staging`` or half-collected in ``datasets`` when it takes the lock
+is a dead writer's (``remove_leftovers``).
 """
 
 from __future__ import annotations
@@ -24,7 +28,6 @@ import os
 import platform
 import shutil
 import socket
-import threading
 import time
 import uuid
 from dataclasses import dataclass
@@ -34,15 +37,19 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import zarr
+import zarr.errors
 
 from dalewm.errors import InputError
 from dalewm.results import Metric, StageResult
+from orchestrator.record_writer import RecordWriter
+from orchestrator.store_lock import PREFIX as LOCK_PREFIX
 if TYPE_CHECKING:
     from orchestrator.job_graph import JobGraph
 
 # Part of every job id: a new store format never reuses old results. 2: job configurations are the
-# typed configs of orchestrator.job_graph (training settings gained weight_decay and logger).
-STORE_FORMAT = "dalewm-results/2"
+# typed configs of orchestrator.job_graph (training settings gained weight_decay and logger). 3: every
+# metric with per-unit values names them (``per_unit``), so readers need no table of metric names.
+STORE_FORMAT = "dalewm-results/3"
 
 
 class JobState(StrEnum):
@@ -125,7 +132,7 @@ class JobRecord:
             "finished": self.finished, "duration_s": self.duration_s, "error": self.error,
             "provenance": self.provenance or {}, "outputs": self.outputs or {},
             "stages": [s.stage for s in stages],
-            "metrics": {s.stage: {k: {"value": m.value, "n": m.n} for k, m in s.metrics.items()} for s in stages},
+            "metrics": {s.stage: {k: m.to_dict() for k, m in s.metrics.items()} for s in stages},
             "real_costs": {s.stage: s.attrs["real_cost"] for s in stages if s.attrs.get("real_cost")},
         })
 
@@ -139,7 +146,7 @@ def _write_stage(group: zarr.Group, result: StageResult) -> None:
     sub = group.create_group(result.stage)
     sub.attrs.update(jsonable({
         "stage": result.stage,
-        "metrics": {k: {"value": m.value, "n": m.n} for k, m in result.metrics.items()},
+        "metrics": {k: m.to_dict() for k, m in result.metrics.items()},
         "result_attrs": result.attrs,
     }))
     for name, (dims, values) in result.arrays.items():
@@ -165,18 +172,11 @@ class ResultStore:
     def __init__(self, root: str | os.PathLike, *, writable: bool = False, where: str = "--store"):
         self.root = Path(root)
         self.where = where
-        self._buffer: list[tuple[JobRecord, list[StageResult]]] = []
-        self._cond = threading.Condition()
-        self._writer: threading.Thread | None = None
-        self._writing = 0
-        self._stop = False
-        self._writer_error: BaseException | None = None
-        self.write_s = 0.0      # time spent writing records (for the overhead figures)
-        meta = self.root / "zarr.json"
-        if meta.exists():
+        self.writer = RecordWriter(self.commit)   # the store's one writer (the orchestrator's)
+        if (self.root / "zarr.json").exists():
             try:
-                attrs = json.loads(meta.read_text()).get("attributes", {})
-            except (OSError, ValueError) as exc:
+                attrs = _attrs(self.root)
+            except (OSError, ValueError, zarr.errors.BaseZarrError) as exc:
                 raise InputError(str(self.root), "format", f"not a readable result store ({exc.__class__.__name__})") from None
             fmt = attrs.get("format")
             if fmt != STORE_FORMAT:
@@ -184,7 +184,8 @@ class ResultStore:
                                  f"written by an incompatible version (format {fmt!r}; this code reads {STORE_FORMAT!r})")
         elif not writable:
             raise InputError(str(self.root), where, "no result store here (run a sweep first)")
-        elif self.root.exists() and (not self.root.is_dir() or any(self.root.iterdir())):
+        elif self.root.exists() and (not self.root.is_dir() or any(not p.name.startswith(LOCK_PREFIX)
+                                                                    for p in self.root.iterdir())):
             raise InputError(str(self.root), where, "exists and is not a result store (nor an empty directory)")
         if writable:
             probe = self.root if self.root.exists() else _existing_parent(self.root)
@@ -217,91 +218,26 @@ class ResultStore:
     def report_dir(self, sweep_name: str) -> Path:
         return self.root / "reports" / sweep_name
 
+    def remove_leftovers(self) -> list[Path]:
+        """Remove what writers killed mid-write left: records half-assembled in ``.staging`` (or an old record
+        moved aside there), datasets half-collected or moved aside by ``DatasetWriter``
+        (``datasets/.<id>.partial-*``, ``.<id>.old-*``) and status files never renamed into place. Only the
+        lock holder calls this, before its jobs start: every writer of these is the orchestrator's own
+        process (collect jobs write their dataset there, Ray tasks only return episodes), so anything there
+        belongs to a writer that is gone. Returns what was removed."""
+        found = [*(self.root / ".staging").glob("*"), *(self.root / "datasets").glob(".*.partial-*"),
+                 *(self.root / "datasets").glob(".*.old-*"), *self.root.glob(".status-*.json")]
+        for path in found:
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
+        return found
+
     # -- job records ---------------------------------------------------------------------------------
-    def add(self, record: JobRecord, stages: list[StageResult]) -> None:
-        """Buffer a finished (or failed) job; the writer thread (or ``flush``) writes it."""
-        with self._cond:
-            self._buffer.append((record, list(stages)))
-            self._cond.notify_all()
-
-    def pending_writes(self) -> int:
-        with self._cond:
-            return len(self._buffer) + self._writing
-
-    def start_writer(self, block_wait_s: float = 0.5) -> None:
-        """Write buffered records from one background thread (still the only writer), in blocks of
-        whatever arrived within ``block_wait_s`` of the first, so the scheduler never waits on Zarr."""
-        if self._writer is not None:
-            return
-        self._stop = False
-        self._writer = threading.Thread(target=self._write_loop, args=(block_wait_s,), name="store-writer",
-                                        daemon=True)
-        self._writer.start()
-
-    def stop_writer(self) -> None:
-        """Write what is buffered, then end the writer thread."""
-        if self._writer is None:
-            return
-        with self._cond:
-            self._stop = True
-            self._cond.notify_all()
-        self._writer.join()
-        self._writer = None
-        self._raise_writer_error()
-
-    def _write_loop(self, block_wait_s: float) -> None:
-        while True:
-            with self._cond:
-                while not self._buffer and not self._stop:
-                    self._cond.wait()
-                if not self._buffer and self._stop:
-                    return
-            time.sleep(0 if self._stop else block_wait_s)  # let a block gather
-            with self._cond:
-                block, self._buffer = self._buffer, []
-                self._writing = len(block)
-            try:
-                self._write_block(block)
-            except BaseException as exc:  # noqa: BLE001 - re-raised in the scheduler's thread by flush()
-                self._writer_error = exc
-            finally:
-                with self._cond:
-                    self._writing = 0
-                    self._cond.notify_all()
-
-    def _write_block(self, block) -> None:
-        t = time.perf_counter()
-        for record, stages in block:
-            self._commit(record, stages)
-        self.write_s += time.perf_counter() - t
-
-    def _raise_writer_error(self) -> None:
-        if self._writer_error is not None:
-            exc, self._writer_error = self._writer_error, None
-            raise exc
-
-    def flush(self) -> int:
-        """Return once every buffered record is written (each assembled in staging, then renamed into
-        ``jobs/``); without a writer thread the records are written here."""
-        if self._writer is not None:
-            with self._cond:
-                n = len(self._buffer) + self._writing
-                self._cond.notify_all()
-                while self._buffer or self._writing:
-                    self._cond.wait()
-            self._raise_writer_error()
-            return n
-        with self._cond:
-            block = list(self._buffer)
-        written = 0
-        for record, stages in block:
-            self._write_block([(record, stages)])
-            with self._cond:
-                self._buffer.pop(0)
-            written += 1
-        return written
-
-    def _commit(self, record: JobRecord, stages: list[StageResult]) -> None:
+    def commit(self, record: JobRecord, stages: list[StageResult]) -> None:
+        """Write one job's group: assembled in staging, then renamed into ``jobs/``. Called by ``writer``
+        (``store.writer.add(record, stages)`` buffers a record for it)."""
         staging_root = self.root / ".staging"
         staging_root.mkdir(exist_ok=True)
         staging = staging_root / f"{record.id}-{uuid.uuid4().hex[:8]}"
@@ -323,35 +259,42 @@ class ResultStore:
 
     def records(self) -> dict[str, dict]:
         """Every committed job record (attrs only), by job id."""
-        jobs = self.root / "jobs"
-        out = {}
-        if not jobs.is_dir():
-            return out
-        for entry in sorted(jobs.iterdir()):
-            meta = entry / "zarr.json"
-            if entry.name.startswith(".") or not meta.exists():
-                continue
-            attrs = json.loads(meta.read_text()).get("attributes", {})
-            if attrs.get("record") == "job":
-                out[attrs["id"]] = attrs
-        return out
+        found = [attrs for attrs in _child_attrs(self.root / "jobs") if attrs.get("record") == "job"]
+        return {attrs["id"]: attrs for attrs in sorted(found, key=lambda a: a["id"])}
 
     def record(self, job_id: str) -> dict | None:
-        meta = self.root / "jobs" / job_id / "zarr.json"
-        if not meta.exists():
+        path = self.root / "jobs" / job_id
+        if not (path / "zarr.json").exists():
             return None
-        attrs = json.loads(meta.read_text()).get("attributes", {})
+        try:
+            attrs = _attrs(path)
+        except (OSError, ValueError, TypeError, KeyError, RuntimeError) as exc:
+            reason = " ".join(str(exc).split())[:200]
+            raise InputError(str(path / "zarr.json"), "",
+                             f"unreadable job record ({exc.__class__.__name__}: {reason})") from None
         return attrs if attrs.get("record") == "job" else None
 
     def stage(self, job_id: str, stage: str) -> StageResult:
-        """A stored StageResult read back (arrays in memory)."""
-        group = zarr.open_group(str(self.root / "jobs" / job_id / stage), mode="r", use_consolidated=False)
-        attrs = dict(group.attrs)
-        result = StageResult(stage=attrs["stage"], attrs=attrs.get("result_attrs", {}))
-        for name, m in attrs.get("metrics", {}).items():
-            result.metrics[name] = Metric(float("nan") if m["value"] is None else float(m["value"]), int(m["n"]))
-        for name, arr in sorted(group.arrays(), key=lambda kv: kv[0]):  # zarr lists members in no fixed order
-            result.arrays[name] = (tuple(arr.metadata.dimension_names or ()), np.asarray(arr[...]))
+        """A stored StageResult read back (arrays in memory); a damaged group or chunk is an InputError
+        naming its path (a truncated or corrupt store is bad input, not a crash)."""
+        path = self.root / "jobs" / job_id / stage
+        try:
+            group = zarr.open_group(str(path), mode="r", use_consolidated=False)
+            attrs = dict(group.attrs)
+            result = StageResult(stage=attrs["stage"], attrs=attrs.get("result_attrs", {}))
+            result.metrics.update({name: Metric.from_dict(m) for name, m in attrs.get("metrics", {}).items()})
+            members = sorted(group.arrays(), key=lambda kv: kv[0])  # zarr lists members in no fixed order
+        except (OSError, ValueError, TypeError, KeyError, RuntimeError) as exc:
+            reason = " ".join(str(exc).split())[:200]
+            raise InputError(str(path), "",
+                             f"unreadable stored result ({exc.__class__.__name__}: {reason})") from None
+        for name, arr in members:
+            try:
+                result.arrays[name] = (tuple(arr.metadata.dimension_names or ()), np.asarray(arr[...]))
+            except (OSError, ValueError, TypeError, KeyError, RuntimeError) as exc:
+                reason = " ".join(str(exc).split())[:200]
+                raise InputError(str(path / name), "",
+                                 f"unreadable stored array ({exc.__class__.__name__}: {reason})") from None
         return result
 
     def stage_path(self, job_id: str, stage: str) -> str:
@@ -362,14 +305,16 @@ class ResultStore:
     def sweep_key(self, graph: JobGraph) -> str:
         return f"{graph.sweep.name}__{graph.sweep_id()}"
 
+    def current_sweep_id(self, name: str) -> str | None:
+        """The id of the definition that readers show under ``name`` (the newest), if any."""
+        return next((s["sweep_id"] for s in self.sweeps() if s["name"] == name), None)
+
     def write_sweep(self, graph: JobGraph, definition: dict, source: str) -> str:
         """Record the sweep's definition and job list (before any job runs, so status sees pending jobs)."""
         key = self.sweep_key(graph)
         path = self.root / "sweeps" / key
-        runs = []
-        if (path / "zarr.json").exists():
-            runs = json.loads((path / "zarr.json").read_text()).get("attributes", {}).get("runs", [])
         group = zarr.open_group(str(path), mode="a")
+        runs = list(group.attrs.get("runs", []))
         runs.append({"started": now(), "pid": os.getpid()})
         group.attrs.update(jsonable({
             "record": "sweep", "format": STORE_FORMAT, "name": graph.sweep.name, "sweep_id": graph.sweep_id(),
@@ -388,16 +333,7 @@ class ResultStore:
 
     def sweeps(self, latest_only: bool = True) -> list[dict]:
         """Sweep records, newest definition per name first unless ``latest_only=False``."""
-        base = self.root / "sweeps"
-        found = []
-        if base.is_dir():
-            for entry in base.iterdir():
-                meta = entry / "zarr.json"
-                if entry.name.startswith(".") or not meta.exists():
-                    continue
-                attrs = json.loads(meta.read_text()).get("attributes", {})
-                if attrs.get("record") == "sweep":
-                    found.append(attrs)
+        found = [attrs for attrs in _child_attrs(self.root / "sweeps") if attrs.get("record") == "sweep"]
         found.sort(key=lambda a: a.get("updated", ""), reverse=True)
         if not latest_only:
             return found
@@ -420,6 +356,35 @@ class ResultStore:
             return json.loads(path.read_text())
         except (OSError, ValueError):
             return None
+
+
+def _attrs(path: Path) -> dict:
+    """A group's attributes, read through zarr. Raises zarr's or json's own error: each caller names
+    what it was reading (the store's root, a job record)."""
+    return dict(zarr.open_group(str(path), mode="r", use_consolidated=False).attrs)
+
+
+def _child_attrs(path: Path) -> list[dict]:
+    """The attributes of every child group of ``path`` (none when it is not there); zarr reads them
+    concurrently, so listing a store of thousands of records stays fast."""
+    if not (path / "zarr.json").exists():
+        return []
+    try:
+        group = zarr.open_group(str(path), mode="r", use_consolidated=False)
+        return [dict(child.attrs) for name, child in group.groups() if not name.startswith(".")]
+    except (OSError, ValueError, TypeError, KeyError, RuntimeError) as exc:
+        # the concurrent listing does not say which child broke: read them one by one to name it
+        bad, error = path / "zarr.json", exc
+        for child in sorted(path.iterdir()):
+            if child.name.startswith(".") or not (child / "zarr.json").is_file():
+                continue
+            try:
+                _attrs(child)
+            except (OSError, ValueError, TypeError, KeyError, RuntimeError) as child_exc:
+                bad, error = child / "zarr.json", child_exc
+                break
+        reason = " ".join(str(error).split())[:200]
+        raise InputError(str(bad), "", f"unreadable store entry ({error.__class__.__name__}: {reason})") from None
 
 
 def _existing_parent(path: Path) -> Path:

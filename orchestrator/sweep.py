@@ -342,6 +342,34 @@ def _check_units(sweep: Sweep, where: str) -> None:
                                                     f"{-(-needed * episodes // max(held_out, 1))}")
 
 
+class _DuplicateKeyError(yaml.constructor.ConstructorError):
+    """A key given twice in one mapping of a YAML file."""
+
+    def __init__(self, key, line: int, first_line: int, mark):
+        super().__init__(None, None, f"duplicate key {key!r} (first at line {first_line})", mark)
+        self.key, self.line, self.first_line = key, line, first_line
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing duplicate keys: PyYAML keeps the last value silently, so a
+    repeated ``beta:`` would quietly drop the grid written first."""
+
+    def construct_mapping(self, node, deep=False):
+        first: dict = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":  # ``<<: *base`` keys may be overridden
+                continue
+            key = self.construct_object(key_node, deep=True)
+            try:
+                line = first.get(key)
+            except TypeError:  # an unhashable key: the base constructor says so
+                continue
+            if line is not None:
+                raise _DuplicateKeyError(key, key_node.start_mark.line + 1, line, key_node.start_mark)
+            first[key] = key_node.start_mark.line + 1
+        return super().construct_mapping(node, deep=deep)
+
+
 def load_sweep(path: str | Path, preset_override: str | None = None) -> Sweep:
     """Read and validate a sweep file; any problem is one InputError naming the file and field."""
     where = str(path)
@@ -349,7 +377,10 @@ def load_sweep(path: str | Path, preset_override: str | None = None) -> Sweep:
     if not p.is_file():
         raise InputError(where, "", "no such sweep file")
     try:
-        data = yaml.safe_load(p.read_text())
+        data = yaml.load(p.read_text(), Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+    except _DuplicateKeyError as exc:
+        raise InputError(where, str(exc.key), f"duplicate key at line {exc.line} (first at line {exc.first_line}); "
+                                              "give each key once") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

@@ -36,7 +36,7 @@ from dalewm.planning.cem import CEMConfig
 from dalewm.planning.model_spec import ModelInfo, check_spec, model_info
 from dalewm.planning.mpc import BUDGET, EpisodeResult, EpisodeSpec, evaluation_episodes
 from dalewm.planning.references import REFERENCES
-from dalewm.results import StageResult
+from dalewm.results import PerUnit, StageResult
 from dalewm.version import code_version
 from workers.model_server import start_model_server, stop_model_server
 from workers.sim_worker import SimWorker
@@ -268,7 +268,7 @@ def _stage_result(model_record, ds, split, seeds, episodes, plan, results, cem, 
     out.add_array("steps_to_success", dims, steps)
     out.add_array("final_cost", dims, cost)
     out.add_array("pairs", (*dims, "pair_field"), pairs)
-    out.add_metric("online_success", float(per_seed.mean()), success.size)
+    out.add_metric("online_success", float(per_seed.mean()), success.size, PerUnit("success", scale=100.0))
     out.attrs.update({
         "unit": "percent",
         "eval_seeds": seeds,

@@ -23,6 +23,8 @@ def init_ray(num_cpus: int | None = None, address: str | None = None, num_gpus: 
     if ray.is_initialized():
         return ray
     if address:
+        # the address answered as gRPC: join quietly (Ray's core otherwise logs every retry to stderr)
+        os.environ.setdefault("RAY_BACKEND_LOG_LEVEL", "error")
         try:
             ray.init(address=address, include_dashboard=False, log_to_driver=True,
                      logging_level="ERROR")
@@ -38,8 +40,17 @@ def init_ray(num_cpus: int | None = None, address: str | None = None, num_gpus: 
     return ray
 
 
-def check_address(address: str, timeout_s: float = 5.0) -> None:
-    """Refuse an address where nothing answers, before Ray's own client retries for minutes."""
+# An HTTP/2 client's connection preface and an empty SETTINGS frame (RFC 9113, section 3.4). Ray's GCS
+# and its client server are gRPC servers, which answer with a SETTINGS frame of their own.
+_HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+_SETTINGS = 0x04
+
+
+def check_address(address: str, timeout_s: float = 2.0) -> None:
+    """Refuse an address where no Ray cluster answers, in a few seconds: ray.init on a closed port
+    retries for minutes, and on a port where something else listens (a web server) it logs a warning
+    every few seconds and never gives up. Connects, speaks the first bytes of gRPC's HTTP/2 and wants
+    an HTTP/2 SETTINGS frame back (skipped under Ray's TLS, where the handshake comes first)."""
     import socket
 
     if address == "auto":
@@ -49,10 +60,23 @@ def check_address(address: str, timeout_s: float = 5.0) -> None:
     if not sep or not host or not port.isdigit():
         raise InputError("--address", address, "expected HOST:PORT (or ray://HOST:PORT, or auto)")
     try:
-        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
-            pass
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s) as sock:
+            if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
+                return
+            sock.sendall(_HTTP2_PREFACE)
+            head = b""
+            while len(head) < 9:
+                chunk = sock.recv(9 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+    except socket.timeout:
+        raise InputError("--address", address, f"no Ray cluster answers there (nothing answered within "
+                                               f"{timeout_s:g} s)") from None
     except OSError as exc:
         raise InputError("--address", address, f"no Ray cluster answers there ({exc.strerror or exc})") from None
+    if len(head) < 9 or head[3] != _SETTINGS:
+        raise InputError("--address", address, "something answers there, but not a Ray cluster (no gRPC server)")
 
 
 def _local_gpus() -> int:

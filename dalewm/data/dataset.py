@@ -6,10 +6,18 @@ the raw action applied at that row; NaN on each episode's last row, which has no
 state), ``episode_index`` and ``step_index`` (int32, N); per-episode ``episode_offset`` and
 ``episode_length`` (int64, E) and ``episode_success`` (int8, E: 1/0 whether the collecting policy
 reached its own goal, -1 when it has none). Attributes: task, policy, seed, resolution, num_episodes,
-num_steps, code_version, fingerprint, complete. Every array carries ``dimension_names``.
+num_steps, code_version, fingerprint, chunk_checksums, complete. Every array carries ``dimension_names``.
 
 A dataset is written into a hidden sibling directory and renamed into place only when complete, so
 an interrupted collection never leaves a directory that looks like a dataset.
+
+Integrity: zarr reads a missing chunk as the fill value (zeros) and decodes whatever bytes a chunk file
+holds, so every chunk is written (even an all-zero one) with a CRC-32C that zarr checks on each read
+(attribute ``chunk_checksums``), and opening a dataset checks that every chunk exists. Datasets written
+before (no ``chunk_checksums``; zarr skipped all-zero chunks) still open: their missing chunks are
+refused in the arrays that never hold an all-zero chunk, and reading all their pixels recomputes the
+fingerprint, which covers their frames, actions and states. The format name is unchanged so that code
+from before the checksums still reads new datasets.
 """
 
 from __future__ import annotations
@@ -24,10 +32,18 @@ from pathlib import Path
 
 import numpy as np
 import zarr
+from zarr.codecs import Crc32cCodec, ZstdCodec
+from zarr.core.sync import sync
 
 from dalewm.errors import InputError
 
 FORMAT = "dalewm-dataset/1"
+# zarr's default compression plus a checksum of every chunk, and every chunk stored even when all zero,
+# so that a missing chunk file is always a defect (zarr would read it as zeros)
+ARRAY_OPTIONS = {"compressors": (ZstdCodec(), Crc32cCodec()), "config": {"write_empty_chunks": True}}
+CHUNK_CHECKSUMS = "crc32c"  # the ``chunk_checksums`` attribute of datasets written with ARRAY_OPTIONS
+# arrays whose chunks a dataset without chunk checksums may lack: all-zero episode indices, offsets, successes
+LEGACY_SPARSE = ("episode_index", "episode_offset", "episode_success")
 
 STEP_ARRAYS: dict[str, tuple[str, ...]] = {
     "pixels": ("step", "height", "width", "channel"),
@@ -62,6 +78,17 @@ class EpisodeRecord:
 
 def _chunk_rows(row_bytes: int, target: int = 4 << 20) -> int:
     return int(max(1, min(4096, target // max(1, row_bytes))))
+
+
+def _hash_episode(h, action: np.ndarray, state: np.ndarray, task_state: np.ndarray, pixels: np.ndarray) -> None:
+    """Add one episode to the fingerprint (the writer and the reader's check share this order)."""
+    for values in (action.astype(np.float32, copy=False), state, task_state):
+        h.update(np.ascontiguousarray(values).tobytes())
+    h.update(hashlib.sha256(np.ascontiguousarray(pixels)).digest())
+
+
+def _fingerprint(h) -> str:
+    return h.hexdigest()[:16]
 
 
 class DatasetWriter:
@@ -100,7 +127,7 @@ class DatasetWriter:
             row_bytes = int(np.prod(tail, dtype=np.int64)) * np.dtype(dtype).itemsize
             self._arrays[name] = self._group.create_array(
                 name, shape=(0, *tail), dtype=dtype, chunks=(_chunk_rows(row_bytes), *tail),
-                dimension_names=STEP_ARRAYS[name], fill_value=0,
+                dimension_names=STEP_ARRAYS[name], fill_value=0, **ARRAY_OPTIONS,
             )
 
     def append(self, ep: EpisodeRecord) -> None:
@@ -125,9 +152,7 @@ class DatasetWriter:
             arr = self._arrays[name]
             arr.resize((start + n, *arr.shape[1:]))
             arr[start:start + n] = values
-        for name in ("action", "state", "task_state"):
-            self._hash.update(np.ascontiguousarray(rows[name]).tobytes())
-        self._hash.update(hashlib.sha256(np.ascontiguousarray(rows["pixels"]).tobytes()).digest())
+        _hash_episode(self._hash, rows["action"], rows["state"], rows["task_state"], rows["pixels"])
         self._offsets.append(start)
         self._lengths.append(n)
         self._success.append(int(ep.success))
@@ -141,10 +166,10 @@ class DatasetWriter:
                                     ("episode_length", self._lengths, np.int64),
                                     ("episode_success", self._success, np.int8)):
             self._group.create_array(name, data=np.asarray(values, dtype=dtype),
-                                     dimension_names=EPISODE_ARRAYS[name])
+                                     dimension_names=EPISODE_ARRAYS[name], **ARRAY_OPTIONS)
         meta = dict(attrs)
         meta.update(format=FORMAT, num_episodes=len(self._lengths), num_steps=self._rows,
-                    fingerprint=self._hash.hexdigest()[:16], complete=True)
+                    fingerprint=_fingerprint(self._hash), chunk_checksums=CHUNK_CHECKSUMS, complete=True)
         self._group.attrs.update(meta)
         if self.out.exists():
             trash = self.out.parent / f".{self.out.name}.old-{uuid.uuid4().hex[:8]}"
@@ -159,8 +184,30 @@ class DatasetWriter:
         shutil.rmtree(self.staging, ignore_errors=True)
 
 
+def _stored_keys(group: zarr.Group) -> set[str]:
+    """Every key in the group's store, from one listing (``Array.nchunks_initialized`` lists the store
+    once per array and compares every expected key with every stored one)."""
+    async def listing() -> set[str]:
+        return {key async for key in group.store.list_prefix(group.path)}
+
+    return sync(listing())
+
+
+def _missing_chunk(array: zarr.Array, stored: set[str]) -> tuple[int, ...] | None:
+    """Grid position of the first chunk of ``array`` whose key is not among ``stored``."""
+    for position in np.ndindex(*array.cdata_shape):
+        if f"{array.path}/{array.metadata.encode_chunk_key(position)}" not in stored:
+            return tuple(int(i) for i in position)
+    return None
+
+
 class Dataset:
-    """A complete dataset opened for reading; small arrays in memory, pixels on first use."""
+    """A complete dataset opened for reading; small arrays in memory, pixels on first use.
+
+    Opening checks that every chunk exists and zarr checks each chunk's checksum as it is read; in a
+    dataset without chunk checksums, reading all pixels rechecks the fingerprint instead (SHA-256 of
+    every frame: slower than the read itself on a slow CPU, so only where nothing else guards them).
+    """
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
@@ -183,14 +230,27 @@ class Dataset:
         for name in (*STEP_ARRAYS, *EPISODE_ARRAYS):
             if name not in names:
                 raise InputError(where, name, "dataset is missing this array")
+        self._checksummed = attrs.get("chunk_checksums") == CHUNK_CHECKSUMS
+        stored = _stored_keys(group)
+        for name in (*STEP_ARRAYS, *EPISODE_ARRAYS):
+            if not self._checksummed and name in LEGACY_SPARSE:
+                continue
+            array = group[name]
+            position = _missing_chunk(array, stored)
+            if position is not None:  # arrays are chunked along rows only: name the rows lost
+                first = position[0] * array.chunks[0]
+                last = min(first + array.chunks[0], array.shape[0]) - 1
+                raise InputError(where, name, f"the chunk of rows {first} to {last} ({position[0] + 1} of "
+                                              f"{array.nchunks}) is missing from the store (zarr would read it "
+                                              "as zeros)")
         self.attrs = attrs
         self._group = group
-        self.action = np.asarray(group["action"][:], dtype=np.float64)
-        self.state = np.asarray(group["state"][:], dtype=np.float64)
-        self.task_state = np.asarray(group["task_state"][:], dtype=np.float64)
-        self.episode_offset = np.asarray(group["episode_offset"][:], dtype=np.int64)
-        self.episode_length = np.asarray(group["episode_length"][:], dtype=np.int64)
-        self.episode_success = np.asarray(group["episode_success"][:], dtype=np.int8)
+        self.action = np.asarray(self._read("action", slice(None)), dtype=np.float64)
+        self.state = np.asarray(self._read("state", slice(None)), dtype=np.float64)
+        self.task_state = np.asarray(self._read("task_state", slice(None)), dtype=np.float64)
+        self.episode_offset = np.asarray(self._read("episode_offset", slice(None)), dtype=np.int64)
+        self.episode_length = np.asarray(self._read("episode_length", slice(None)), dtype=np.int64)
+        self.episode_success = np.asarray(self._read("episode_success", slice(None)), dtype=np.int8)
         n = int(attrs["num_steps"])
         for name, arr in (("action", self.action), ("state", self.state), ("task_state", self.task_state)):
             if arr.shape[0] != n:
@@ -199,7 +259,30 @@ class Dataset:
             raise InputError(where, "pixels", f"has {group['pixels'].shape[0]} rows, attrs say {n}")
         if self.episode_length.sum() != n or len(self.episode_length) != int(attrs["num_episodes"]):
             raise InputError(where, "episode_length", "does not add up to the dataset's rows")
+        if not np.array_equal(self.episode_offset, np.cumsum(self.episode_length) - self.episode_length):
+            raise InputError(where, "episode_offset", "does not match the episode lengths")
         self._pixels: np.ndarray | None = None
+
+    def _read(self, name: str, selection, orthogonal: bool = False) -> np.ndarray:
+        """Read ``selection`` of array ``name``; a chunk that fails to decode is an InputError."""
+        array = self._group[name]
+        try:
+            return array.get_orthogonal_selection(selection) if orthogonal else array[selection]
+        except (ValueError, RuntimeError, OSError) as exc:  # checksum, decompression or size errors
+            detail = str(exc).split("\n")[0].split(". ")[0][:100]  # zarr's checksum message goes on with bytes
+            raise InputError(str(self.path), name, f"a chunk is corrupt or unreadable ({type(exc).__name__}"
+                                                   f"{': ' + detail if detail else ''})") from exc
+
+    def _check_fingerprint(self, pixels: np.ndarray) -> None:
+        """Recompute the fingerprint from the data in memory; a mismatch means the data changed on disk."""
+        h = hashlib.sha256()
+        for start, length in zip(self.episode_offset.tolist(), self.episode_length.tolist()):
+            rows = slice(start, start + length)
+            _hash_episode(h, self.action[rows], self.state[rows], self.task_state[rows], pixels[rows])
+        if _fingerprint(h) != str(self.attrs["fingerprint"]):
+            raise InputError(str(self.path), "fingerprint", f"the data does not match the recorded fingerprint "
+                                                            f"{self.attrs['fingerprint']} (it is {_fingerprint(h)}): "
+                                                            "the dataset was changed after it was written")
 
     # -- identity ---------------------------------------------------------------------------------
     @property
@@ -226,9 +309,12 @@ class Dataset:
     # -- rows ---------------------------------------------------------------------------------------
     @property
     def pixels(self) -> np.ndarray:
-        """All frames, read once and kept in memory."""
+        """All frames, read once (checked chunk by chunk, or against the fingerprint) and kept in memory."""
         if self._pixels is None:
-            self._pixels = np.asarray(self._group["pixels"][:])
+            pixels = np.asarray(self._read("pixels", slice(None)))
+            if not self._checksummed:
+                self._check_fingerprint(pixels)
+            self._pixels = pixels
         return self._pixels
 
     def frames(self, rows: np.ndarray) -> np.ndarray:
@@ -238,7 +324,7 @@ class Dataset:
             return self._pixels[rows]
         order = np.argsort(rows)
         out = np.empty((len(rows), *self._group["pixels"].shape[1:]), dtype=np.uint8)
-        out[order] = self._group["pixels"].get_orthogonal_selection((rows[order],))
+        out[order] = self._read("pixels", (rows[order],), orthogonal=True)
         return out
 
     def row(self, episode: int, step: int) -> int:

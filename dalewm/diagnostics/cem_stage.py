@@ -31,7 +31,7 @@ from dalewm.diagnostics.summary import summarize_pairs
 from dalewm.envs.real_costs import PAPER
 from dalewm.planning.cem import CEMConfig
 from dalewm.planning.requests import PlanRequest, PlanResult
-from dalewm.results import StageResult
+from dalewm.results import PerUnit, StageResult
 
 STAGES = ("random", "mid", "elite")
 
@@ -146,7 +146,8 @@ def cem_stage_result(runs: CemRuns, cfg: DiagnosticsConfig, real_cost: str = PAP
         out.add_array(f"real_cost_{stage}", ("pair", f"{stage}_candidate"), real[stage])
         summary = summarize_pairs(rho[:, j], distinct[:, j], cfg.low_support_below)
         summaries[stage] = summary.to_dict()
-        out.add_metric(f"cem_stage_spearman_{stage}", summary.mean, summary.defined)
+        out.add_metric(f"cem_stage_spearman_{stage}", summary.mean, summary.defined,
+                       PerUnit("spearman", {"stage": stage}))
     out.attrs.update(stages=list(STAGES), stage_iterations=runs.iterations, summary=summaries,
                      cem=cem_config(cfg).to_dict(), stage_candidates=stage_size(cfg),
                      request_seeds=[request_seed(cfg.seed, i) for i in range(len(runs.pairs))])

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from dalewm.diagnostics.pairs import add_pairs
-from dalewm.results import StageResult
+from dalewm.results import PerUnit, StageResult
 
 
 def cost_range_ratios(latent_cost: np.ndarray) -> np.ndarray:
@@ -32,7 +32,8 @@ def cost_range_result(latent_cost: np.ndarray, pairs_array: np.ndarray) -> Stage
     out.add_array("ratio", ("pair",), ratio)
     out.add_array("latent_cost_min", ("pair",), np.asarray(latent_cost).min(-1))
     out.add_array("latent_cost_max", ("pair",), np.asarray(latent_cost).max(-1))
-    out.add_metric("cost_range_ratio", float(ratio[ok].mean()) if ok.any() else float("nan"), int(ok.sum()))
+    out.add_metric("cost_range_ratio", float(ratio[ok].mean()) if ok.any() else float("nan"), int(ok.sum()),
+                   PerUnit("ratio"))
     out.attrs.update(undefined=int((~ok).sum()),
                      median=float(np.median(ratio[ok])) if ok.any() else float("nan"))
     return out

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dalewm.diagnostics.pairs import add_pairs
-from dalewm.results import StageResult
+from dalewm.results import PerUnit, StageResult
 
 MIN_DISTANCES = 2  # a per-pair statistic needs at least this many usable elite distances
 
@@ -86,7 +86,7 @@ def elite_geometry_result(elite_latents: np.ndarray, elite_task_states: np.ndarr
         values = np.asarray([getattr(g, field) for g in per_pair], dtype=np.float64)
         out.add_array(field, ("pair",), values)
         ok = np.isfinite(values)
-        out.add_metric(metric, float(values[ok].mean()) if ok.any() else float("nan"), int(ok.sum()))
+        out.add_metric(metric, float(values[ok].mean()) if ok.any() else float("nan"), int(ok.sum()), PerUnit(field))
         out.attrs[f"{field}_std"] = float(values[ok].std(ddof=1)) if ok.sum() > 1 else float("nan")
     out.attrs["sigma"] = np.asarray(sigma, dtype=np.float64).tolist()
     return out

@@ -26,7 +26,7 @@ from dalewm.diagnostics.pairs import add_pairs
 from dalewm.diagnostics.ranks import kendall_tau_a, tie_groups
 from dalewm.diagnostics.real_cost import real_cost_stage
 from dalewm.envs.real_costs import PAPER
-from dalewm.results import StageResult
+from dalewm.results import PerUnit, StageResult
 
 # Slack for the bound check: tau_a and q (2p - 1) are ratios of integer counts over one denominator.
 BOUND_TOLERANCE = 1e-12
@@ -82,9 +82,11 @@ def margin_result(latent_cost: np.ndarray, real_cost: np.ndarray, pairs_array: n
     for name in ("kappa", "p", "tau_a", "q", "holds"):
         out.add_array(name, ("pair",), getattr(check, name))
     out.add_array("eta", ("pair", "candidate"), check.eta)
-    for metric, values in (("margin_p", check.p), ("margin_kappa", check.kappa), ("margin_tau_a", check.tau_a)):
+    for array in ("p", "kappa", "tau_a"):
+        values = getattr(check, array)
         ok = np.isfinite(values)
-        out.add_metric(metric, float(values[ok].mean()) if ok.any() else float("nan"), int(ok.sum()))
+        out.add_metric(f"margin_{array}", float(values[ok].mean()) if ok.any() else float("nan"), int(ok.sum()),
+                       PerUnit(array))
     defined = np.isfinite(check.p)
     gap = check.tau_a[defined] - check.q[defined] * (2 * check.p[defined] - 1)
     out.attrs.update(

@@ -29,7 +29,7 @@ from dalewm.diagnostics.real_cost import real_cost_stage
 from dalewm.diagnostics.summary import summarize_pairs
 from dalewm.envs.real_costs import PAPER
 from dalewm.planning.projection import project_blocks
-from dalewm.results import StageResult
+from dalewm.results import PerUnit, StageResult
 
 
 @dataclass(frozen=True)
@@ -85,6 +85,6 @@ def plan_real_result(pop: ScoredPopulation, cfg: DiagnosticsConfig, real_cost: s
     out.add_array("latent_distinct", ("pair",), distinct_counts(pop.latent_cost))
     out.add_array("latent_cost", ("pair", "candidate"), pop.latent_cost)
     out.add_array("real_cost", ("pair", "candidate"), real)
-    out.add_metric("plan_real_spearman", summary.mean, summary.defined)
+    out.add_metric("plan_real_spearman", summary.mean, summary.defined, PerUnit("spearman"))
     out.attrs.update(summary=summary.to_dict())
     return out

@@ -5,13 +5,22 @@ weights (backbone and heads), the model sizes, preset, variant and loss weights,
 (lr, batch size, seed, ...), the action/state NormStats of the training split, the split itself, the
 dataset's identity, task, resolution, raw action dimension, epoch and code version. It is a plain
 dict of tensors and JSON-like values, read back with ``torch.load(weights_only=True)``.
+
+Integrity: ``torch.load`` reads overwritten tensor bytes without complaint, so the loader first checks the
+CRC-32 that the zip archive keeps for every member (any checkpoint, old ones included); a checkpoint
+also records the SHA-256 of its whole content (``content_sha256``: every value and every tensor's bytes,
+in sorted key order), which the loader recomputes, so an edit saved again with fresh CRCs is refused too.
+Checkpoints written before the hash existed (no ``content_sha256``) still load, checked by the archive's
+CRCs alone; the format name is unchanged so that code from before the hash still reads new checkpoints.
 """
 
 from __future__ import annotations
 
 import copy
+import hashlib
 import os
 import uuid
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +34,7 @@ from dalewm.model.world_model import LeWorldModel
 from dalewm.version import code_version
 
 FORMAT = "dalewm-checkpoint/1"
+HASH_KEY = "content_sha256"  # absent from checkpoints written before it existed
 REQUIRED = ("format", "model_config", "preset", "variant", "weights", "train", "norm", "dataset", "task",
             "resolution", "raw_action_dim", "frameskip", "epoch", "global_step", "code_version", "state_dict")
 
@@ -56,6 +66,7 @@ def save_checkpoint(path: str | os.PathLike, model: LeWorldModel, *, preset: str
         "state_dict": {k: v.detach().to("cpu", copy=True).contiguous() for k, v in model.state_dict().items()},
         "sigreg_state": sigreg_state,
     }
+    payload[HASH_KEY] = content_hash(payload)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".{path.name}.tmp-{uuid.uuid4().hex[:8]}"
     try:
@@ -150,15 +161,55 @@ def initialise_from(model: LeWorldModel, ckpt: Checkpoint) -> list[str]:
     return copied
 
 
+def content_hash(payload: dict) -> str:
+    """SHA-256 of everything in ``payload`` but the hash itself: a changed value or tensor byte changes it."""
+    h = hashlib.sha256()
+    _digest(h, {k: v for k, v in payload.items() if k != HASH_KEY})
+    return h.hexdigest()
+
+
+def _digest(h, value) -> None:
+    """Feed one value to ``h`` with its type and size, so that different structures never collide."""
+    if isinstance(value, torch.Tensor):
+        t = value.detach().to("cpu").contiguous()
+        h.update(f"tensor {t.dtype} {tuple(t.shape)}\n".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy())
+    elif isinstance(value, dict):
+        h.update(f"dict {len(value)}\n".encode())
+        for key in sorted(value, key=repr):
+            h.update(f"{key!r}\n".encode())
+            _digest(h, value[key])
+    elif isinstance(value, (list, tuple)):
+        h.update(f"{type(value).__name__} {len(value)}\n".encode())
+        for item in value:
+            _digest(h, item)
+    else:  # str, int, float, bool, None: repr is exact for each
+        h.update(f"{type(value).__name__} {value!r}\n".encode())
+
+
+def _check_archive(path: Path) -> None:
+    """Verify the CRC-32 of every member of the checkpoint's zip archive (torch.load does not)."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            bad = archive.testzip()
+    except Exception as exc:  # noqa: BLE001 - not a zip archive, truncated or unreadable: the same user error
+        raise _fail(path, "checkpoint", f"not a readable checkpoint ({type(exc).__name__})") from exc
+    if bad is not None:
+        raise _fail(path, "checkpoint", f"content hash does not match: archive member {bad!r} fails its CRC-32 "
+                                        "check (the file is corrupt)")
+
+
 def _fail(path: Path, field_name: str, reason: str) -> InputError:
     return InputError(str(path), field_name, reason)
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Checkpoint:
-    """Read and verify a checkpoint: its weights must load strictly into the model it describes."""
+    """Read and verify a checkpoint: its bytes must match their hashes and its weights must load strictly
+    into the model it describes."""
     path = Path(path)
     if not path.is_file():
         raise _fail(path, "checkpoint", "no such file" if not path.exists() else "not a file")
+    _check_archive(path)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - truncated, corrupt or foreign files are all the same user error
@@ -187,6 +238,10 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
         parts = [f"{label} {', '.join(keys[:3])}{' ...' if len(keys) > 3 else ''}"
                  for label, keys in (("missing", result.missing_keys), ("unexpected", result.unexpected_keys)) if keys]
         raise _fail(path, "state_dict", f"weights do not match the configured model ({'; '.join(parts)})")
+    # checked after the structure, whose errors say more about a file edited on purpose
+    if HASH_KEY in payload and content_hash(payload) != payload[HASH_KEY]:
+        raise _fail(path, HASH_KEY, "content hash does not match: the weights or settings differ from those "
+                                    "saved (the file was changed after it was written)")
     model = model.to(map_location)
     return Checkpoint(
         path=path, task=str(payload["task"]), resolution=int(payload["resolution"]), preset=str(payload["preset"]),

@@ -22,11 +22,22 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from dalewm.errors import InputError
-    from orchestrator.query import compare, format_compare
+    from orchestrator import open_store
+    from orchestrator.commands.query import check_metric
+    from orchestrator.query import arm_values, compare, format_compare
     from orchestrator.store import ResultStore
     from orchestrator.sweep import VARIANT_WEIGHTS
 
     if args.baseline not in VARIANT_WEIGHTS:
         raise InputError("--baseline", args.baseline, f"unknown variant; known: {', '.join(VARIANT_WEIGHTS)}")
-    print(format_compare(compare(ResultStore(args.store), args.baseline, args.metric), args.format))
+    store = ResultStore(args.store)
+    present = sorted({arm.variant for arm in arm_values(store).values()})
+    if args.baseline not in present:  # a valid name with no results would give a table of "no results"
+        raise InputError("--baseline", args.baseline,
+                         f"no results of this variant in the store; variants there: {', '.join(present) or 'none'}")
+    rows = compare(store, args.baseline, args.metric)
+    if not rows and args.metric is not None:
+        frame = open_store(args.store).frame()
+        check_metric(frame[frame["train_seed"].notna()], args.metric)  # only trained arms are compared
+    print(format_compare(rows, args.format))
     return 0

@@ -14,20 +14,28 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    import shutil
     from pathlib import Path
 
     from dalewm.errors import InputError
+    from orchestrator.cli import check_output_dir
     from orchestrator.report import write_report
     from orchestrator.store import ResultStore
 
     store = ResultStore(args.store)
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError("--out", args.out, "exists and is not a directory")
+    check_output_dir("--out", args.out)  # before the report is computed, not a traceback when it is written
     names = {s["name"] for s in store.sweeps()}
     for name in args.sweep or []:
         if name not in names:
-            raise InputError("--sweep", name, f"no such sweep in the store; known: {', '.join(sorted(names))}")
-    path = write_report(store, out, args.sweep)
+            raise InputError("--sweep", name,
+                             f"no such sweep in the store; known: {', '.join(sorted(names)) or 'none'}")
+    created = not out.exists()
+    try:
+        path = write_report(store, out, args.sweep)
+    except InputError:  # a damaged result found while writing: leave no half-written report behind
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
     print(path)
     return 0

@@ -1,4 +1,9 @@
-"""``orchestrator sweep SWEEP.yaml``: run a sweep on Ray into a result store (resuming a previous run)."""
+"""``orchestrator sweep SWEEP.yaml``: run a sweep on Ray into a result store (resuming a previous run).
+
+The sweep writes the store only while it holds the store's lock (``orchestrator.store_lock``): a second
+writer is refused naming the first, or waits with ``--wait``. Once it holds the lock it removes what dead
+writers left and refuses to let its name hide another definition's results unless ``--replace``.
+"""
 
 from __future__ import annotations
 
@@ -21,6 +26,10 @@ def register(sub) -> None:
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the embedded Ray (default: all cores)")
     p.add_argument("--preset", default=None, help="run at another model preset (e.g. small on CPUs)")
     p.add_argument("--dry-run", action="store_true", help="print the job table and stop")
+    p.add_argument("--wait", action="store_true",
+                   help="if another orchestrator is writing the store, wait for it to finish instead of exiting 2")
+    p.add_argument("--replace", action="store_true",
+                   help="let this definition take over a sweep name that names another definition in the store")
     p.set_defaults(run=run)
 
 
@@ -43,8 +52,25 @@ def job_table(graph, store_dir: str) -> str:
     return "\n".join(lines)
 
 
-def execute(graph, store, ray, definition: dict, source: str, stream=None):
-    """Run ``graph`` on the initialised ``ray`` into ``store``; returns the scheduler's RunSummary."""
+def check_name(graph, store, replace: bool, where: str) -> None:
+    """Refuse a sweep name that already names another definition in ``store``: readers show the newest
+    definition per name, so running this one would hide the other's results."""
+    current = store.current_sweep_id(graph.sweep.name)
+    if current is not None and current != graph.sweep_id() and not replace:
+        raise InputError(where, "name", f"{graph.sweep.name!r} already names sweep {current} in {store.root}, "
+                                        f"not this definition ({graph.sweep_id()}); pass --replace to make this "
+                                        f"one the current {graph.sweep.name!r}, or rename it")
+
+
+def _claim(lock, graph, store, args) -> None:
+    """Become the store's one writer (or wait, or exit 2 naming the writer), then check the sweep's name."""
+    lock.acquire()
+    check_name(graph, store, args.replace, str(args.sweep_file))
+
+
+def execute(graph, store, ray, definition: dict, source: str, stream=None, halt=None):
+    """Run ``graph`` on the initialised ``ray`` into ``store``; returns the scheduler's RunSummary.
+    ``halt()`` returning a reason stops admitting jobs (the store's lock was lost)."""
     from orchestrator.job_kinds import Resources, reads_store, reusable, runners
     from orchestrator.scheduler import Demand, Scheduler
     from orchestrator.status_view import StatusView
@@ -55,7 +81,7 @@ def execute(graph, store, ray, definition: dict, source: str, stream=None):
     key = store.write_sweep(graph, definition, source)
     scheduler = Scheduler(graph, store, runners(resources), resources.demand, capacity,
                           max_threads=max(2, int(capacity.cpus) + 2), reusable=reusable, reads_store=reads_store,
-                          view=StatusView(graph.sweep.name, store, stream=stream))
+                          view=StatusView(graph.sweep.name, store, stream=stream), halt=halt)
     summary = scheduler.run()
     store.finish_sweep_run(key, summary.exit_code, summary.counts())
     return summary
@@ -83,14 +109,30 @@ def run(args) -> int:
         print(job_table(graph, args.store))
         return 0
     store = ResultStore(args.store, writable=True)  # refuses a foreign / incompatible / unwritable store
+    from orchestrator.store_lock import StoreLock
     from workers.runtime import init_ray
 
-    ray = init_ray(num_cpus=args.num_cpus, address=args.address)  # an unreachable --address: exit 2, nothing written
-    store.create()
-    summary = execute(graph, store, ray, sweep.to_dict(), str(args.sweep_file))
+    lock = StoreLock(store.root, wait=args.wait)
+    try:
+        if store.root.is_dir():  # an existing store: refuse a second writer or a taken name before starting Ray
+            _claim(lock, graph, store, args)
+        ray = init_ray(num_cpus=args.num_cpus, address=args.address)  # an unreachable --address: exit 2, nothing written
+        if not lock.held:  # a new store: its directory is made only once Ray answered
+            _claim(lock, graph, store, args)
+        store.create()
+        removed = [str(p.relative_to(store.root)) for p in store.remove_leftovers()]
+        if removed:
+            more = f" and {len(removed) - 3} more" if len(removed) > 3 else ""
+            sys.stderr.write(f"orchestrator: removed {len(removed)} leftovers of dead runs from {store.root}: "
+                             f"{', '.join(sorted(removed)[:3])}{more}\n")
+        summary = execute(graph, store, ray, sweep.to_dict(), str(args.sweep_file), halt=lambda: lock.lost)
+    finally:
+        lock.release()
     from orchestrator.status_view import summary_text
 
     sys.stderr.write(summary_text(graph, summary) + "\n")
+    if summary.halted:
+        sys.stderr.write(f"orchestrator: stopped early: {summary.halted}\n")
     agg = graph.of_kind(JobKind.AGGREGATE)
     if agg and summary.states.get(agg[0].id) in (JobState.DONE, JobState.SKIPPED):
         rec = store.record(agg[0].id) or {}

@@ -4,14 +4,12 @@ summary line per epoch.
 Exit codes: 0 done; 1 the run failed while training (a NaN or Inf loss: the message names the step and
 the loss term; the job ran and failed, it is not bad input); 2 bad input (unknown variant or preset, a
 negative weight, a dataset missing an array or of the wrong resolution, a checkpoint that does not
-match the model), printed as one line by orchestrator.cli.
+match the model, an ``--out`` that cannot be created or written), printed as one line by orchestrator.cli.
 """
 
 from __future__ import annotations
 
 import sys
-
-
 
 _RENAME = {"num_workers": "--workers"}
 
@@ -43,8 +41,10 @@ def summary_line(row: dict) -> str:
 
 def run(args) -> int:
     from dalewm.train import NonFiniteLossError, fit
+    from orchestrator.cli import check_output_dir
 
     cfg = config_from_args(args)
+    check_output_dir("--out", cfg.out)  # before the dataset is read, not a traceback when out is created
 
     def on_epoch(row: dict) -> None:
         print(summary_line(row), flush=True)

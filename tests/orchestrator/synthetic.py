@@ -12,7 +12,7 @@ import zlib
 import numpy as np
 
 from dalewm.diagnostics.real_cost import real_cost_stage
-from dalewm.results import StageResult
+from dalewm.results import PerUnit, StageResult
 from orchestrator.store import DONE, JobRecord, ResultStore, now, provenance
 from orchestrator.job_graph import expand
 from orchestrator.sweep import parse_sweep
@@ -61,7 +61,7 @@ def _success_stage(job, rng: np.random.Generator, p: float) -> StageResult:
     r = StageResult("evaluate")
     r.add_array("eval_seed", ("eval_seed",), np.asarray(job.config.seeds))
     r.add_array("success", ("eval_seed", "episode"), success)
-    r.add_metric("online_success", 100.0 * success.mean(), success.size)
+    r.add_metric("online_success", 100.0 * success.mean(), success.size, PerUnit("success", scale=100.0))
     r.attrs["eval_seeds"] = list(job.config.seeds)
     return r
 
@@ -90,7 +90,7 @@ def plan_real_stage(job, train_job, undefined: int | None = None, real_cost: str
     r.add_array("real_distinct", ("pair",), np.full(len(PAIRS), 1 if job.config.task == "cube" else 8))
     r.add_array("latent_cost", ("pair", "candidate"), rng.random((len(PAIRS), 8)))
     ok = np.isfinite(rho)
-    r.add_metric("plan_real_spearman", rho[ok].mean(), int(ok.sum()))
+    r.add_metric("plan_real_spearman", rho[ok].mean(), int(ok.sum()), PerUnit("spearman"))
     r.attrs["settings"] = {"candidates": 8}
     return r
 
@@ -102,7 +102,7 @@ def margin_stage(job, train_job, real_cost: str = "paper") -> StageResult:
     for name, centre in (("p", 0.6), ("kappa", 1.0), ("tau_a", 0.3)):
         values = rng.normal(centre + _shift(train_job), 0.05, len(PAIRS))
         r.add_array(name, ("pair",), values)
-        r.add_metric(f"margin_{name}", values.mean(), len(values))
+        r.add_metric(f"margin_{name}", values.mean(), len(values), PerUnit(name))
     return r
 
 
@@ -111,14 +111,15 @@ def cost_range_stage(train_job) -> StageResult:
     r = StageResult("cost_range_ratio")
     r.add_array("pairs", ("pair", "pair_field"), PAIRS)
     r.add_array("ratio", ("pair",), ratio)
-    r.add_metric("cost_range_ratio", ratio.mean(), len(ratio))
+    r.add_metric("cost_range_ratio", ratio.mean(), len(ratio), PerUnit("ratio"))
     return r
 
 
 def fill(store_dir, undefined_in_lewm: int | None = None, sweep: dict = SWEEP,
-         pose: bool = False) -> tuple[ResultStore, object]:
+         pose: bool = False, extra=None) -> tuple[ResultStore, object]:
     """Write every job of the synthetic sweep as done, with the stages above; with ``pose`` a diagnose
-    job also stores plan_real.pose and margin / margin.pose (PushT's second real cost)."""
+    job also stores plan_real.pose and margin / margin.pose (PushT's second real cost); ``extra(job,
+    train_job)`` returns more stages for every diagnose job."""
     graph = expand(parse_sweep(dict(sweep), "synth.yaml"))
     store = ResultStore(store_dir, writable=True)
     store.create()
@@ -139,7 +140,8 @@ def fill(store_dir, undefined_in_lewm: int | None = None, sweep: dict = SWEEP,
             if pose:
                 stages += [plan_real_stage(job, t, real_cost="pose"), margin_stage(job, t),
                            margin_stage(job, t, "pose")]
-        store.add(JobRecord(job.id, job.kind, job.label, job.config.to_dict(), list(job.deps), DONE, now(), now(), 0.1,
+            stages += list(extra(job, t)) if extra else []
+        store.writer.add(JobRecord(job.id, job.kind, job.label, job.config.to_dict(), list(job.deps), DONE, now(), now(), 0.1,
                             provenance=provenance()), stages)
-    store.flush()
+    store.writer.flush()
     return store, graph

@@ -39,16 +39,16 @@ def test_buffered_records_are_invisible_until_flushed_and_a_failed_write_leaves_
     store = ResultStore(tmp_path / "s", writable=True)
     store.create()
     rec = JobRecord("train-x", "train", "x", {"a": 1}, [], DONE, now(), now(), 0.0)
-    store.add(rec, [StageResult("train")])
-    assert store.records() == {} and store.pending_writes() == 1
-    store.flush()
+    store.writer.add(rec, [StageResult("train")])
+    assert store.records() == {} and store.writer.pending() == 1
+    store.writer.flush()
     assert list(store.records()) == ["train-x"]
     bad = StageResult("evaluate")
     bad.add_array("a", ("episode",), np.zeros(3))
     bad.add_array("b", ("episode",), np.zeros(4))  # inconsistent dimension sizes
-    store.add(JobRecord("evaluate-y", "evaluate", "y", {}, [], DONE, now(), now(), 0.0), [bad])
+    store.writer.add(JobRecord("evaluate-y", "evaluate", "y", {}, [], DONE, now(), now(), 0.0), [bad])
     with pytest.raises(ValueError, match="dimension 'episode'"):
-        store.flush()
+        store.writer.flush()
     assert list(store.records()) == ["train-x"]
     assert not any((store.root / ".staging").iterdir())
 
@@ -56,11 +56,11 @@ def test_buffered_records_are_invisible_until_flushed_and_a_failed_write_leaves_
 def test_a_failed_record_is_replaced_by_its_rerun(tmp_path):
     store = ResultStore(tmp_path / "s", writable=True)
     store.create()
-    store.add(JobRecord("train-x", "train", "x", {}, [], FAILED, now(), now(), 0.0, error="boom"), [])
-    store.flush()
+    store.writer.add(JobRecord("train-x", "train", "x", {}, [], FAILED, now(), now(), 0.0, error="boom"), [])
+    store.writer.flush()
     assert store.record("train-x")["error"] == "boom"
-    store.add(JobRecord("train-x", "train", "x", {}, [], DONE, now(), now(), 0.0), [])
-    store.flush()
+    store.writer.add(JobRecord("train-x", "train", "x", {}, [], DONE, now(), now(), 0.0), [])
+    store.writer.flush()
     assert store.record("train-x")["state"] == DONE and store.record("train-x")["error"] is None
 
 
