@@ -39,9 +39,9 @@ def check_output_dir(flag: str, path) -> None:
     out = Path(path)
     if out.exists() and not out.is_dir():
         raise InputError(flag, str(path), "exists and is not a directory")
-    probe = out.absolute()
-    while not probe.exists():
-        probe = probe.parent
+    from orchestrator.store import existing_parent
+
+    probe = existing_parent(out)
     if not probe.is_dir():
         raise InputError(flag, str(path), f"cannot be created ({probe} is not a directory)")
     if not os.access(probe, os.W_OK | os.X_OK):

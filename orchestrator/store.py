@@ -65,6 +65,9 @@ class JobState(StrEnum):
 
 DONE, FAILED = JobState.DONE, JobState.FAILED
 
+# What reading a damaged stored file raises (truncated JSON, a garbage chunk, a missing key)
+UNREADABLE = (OSError, ValueError, TypeError, KeyError, RuntimeError)
+
 
 def jsonable(obj):
     """Attributes as plain JSON (numpy scalars and arrays become numbers and lists; NaN becomes null)."""
@@ -188,7 +191,7 @@ class ResultStore:
                                                                     for p in self.root.iterdir())):
             raise InputError(str(self.root), where, "exists and is not a result store (nor an empty directory)")
         if writable:
-            probe = self.root if self.root.exists() else _existing_parent(self.root)
+            probe = self.root if self.root.exists() else existing_parent(self.root)
             if not probe.is_dir():
                 raise InputError(str(self.root), where, f"cannot be created ({probe} is not a directory)")
             if not os.access(probe, os.W_OK | os.X_OK):
@@ -268,7 +271,7 @@ class ResultStore:
             return None
         try:
             attrs = _attrs(path)
-        except (OSError, ValueError, TypeError, KeyError, RuntimeError) as exc:
+        except UNREADABLE as exc:
             reason = " ".join(str(exc).split())[:200]
             raise InputError(str(path / "zarr.json"), "",
                              f"unreadable job record ({exc.__class__.__name__}: {reason})") from None
@@ -284,14 +287,14 @@ class ResultStore:
             result = StageResult(stage=attrs["stage"], attrs=attrs.get("result_attrs", {}))
             result.metrics.update({name: Metric.from_dict(m) for name, m in attrs.get("metrics", {}).items()})
             members = sorted(group.arrays(), key=lambda kv: kv[0])  # zarr lists members in no fixed order
-        except (OSError, ValueError, TypeError, KeyError, RuntimeError) as exc:
+        except UNREADABLE as exc:
             reason = " ".join(str(exc).split())[:200]
             raise InputError(str(path), "",
                              f"unreadable stored result ({exc.__class__.__name__}: {reason})") from None
         for name, arr in members:
             try:
                 result.arrays[name] = (tuple(arr.metadata.dimension_names or ()), np.asarray(arr[...]))
-            except (OSError, ValueError, TypeError, KeyError, RuntimeError) as exc:
+            except UNREADABLE as exc:
                 reason = " ".join(str(exc).split())[:200]
                 raise InputError(str(path / name), "",
                                  f"unreadable stored array ({exc.__class__.__name__}: {reason})") from None
@@ -372,7 +375,7 @@ def _child_attrs(path: Path) -> list[dict]:
     try:
         group = zarr.open_group(str(path), mode="r", use_consolidated=False)
         return [dict(child.attrs) for name, child in group.groups() if not name.startswith(".")]
-    except (OSError, ValueError, TypeError, KeyError, RuntimeError) as exc:
+    except UNREADABLE as exc:
         # the concurrent listing does not say which child broke: read them one by one to name it
         bad, error = path / "zarr.json", exc
         for child in sorted(path.iterdir()):
@@ -380,14 +383,15 @@ def _child_attrs(path: Path) -> list[dict]:
                 continue
             try:
                 _attrs(child)
-            except (OSError, ValueError, TypeError, KeyError, RuntimeError) as child_exc:
+            except UNREADABLE as child_exc:
                 bad, error = child / "zarr.json", child_exc
                 break
         reason = " ".join(str(error).split())[:200]
         raise InputError(str(bad), "", f"unreadable store entry ({error.__class__.__name__}: {reason})") from None
 
 
-def _existing_parent(path: Path) -> Path:
+def existing_parent(path: Path) -> Path:
+    """The nearest existing directory at or above ``path`` (what would have to be writable to create it)."""
     p = path.absolute()
     while not p.exists():
         p = p.parent
