@@ -9,7 +9,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 export PYTHONUNBUFFERED := 1
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install test smoke bench clean
+.PHONY: install test chaos smoke bench clean
 
 install: $(STAMP)
 
@@ -23,6 +23,10 @@ $(STAMP): pyproject.toml tools/system-deps.sh
 
 test: $(STAMP)
 	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+# the chaos test with 20 kills (make test runs it with 5); CHAOS_SEED picks another schedule
+chaos: $(STAMP)
+	CHAOS_KILLS=$${CHAOS_KILLS:-20} $(PY) -m pytest -q -s tests/chaos $(PYTEST_ARGS)
 
 smoke: $(STAMP)
 	$(VENV)/bin/orchestrator sweep sweeps/smoke.yaml --store runs/smoke

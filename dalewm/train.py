@@ -39,13 +39,12 @@ from dalewm.training.config import TrainConfig
 from dalewm.training.data import train_loader, val_loader
 from dalewm.training.module import NonFiniteLossError, WorldModelModule
 from dalewm.training.batchnorm import BatchNormRecalibration
-from dalewm.training.progress import ProgressFile, StderrProgressBar
+from dalewm.training.progress import ProgressReports, StderrProgressBar
 from dalewm.training.recorder import CSV_NAME, TENSORBOARD_DIR, EpochRecorder, check_logger, epoch_loggers
 from dalewm.version import code_version
 
 RESULT_NAME = "train_result.json"
 CONFIG_NAME = "train_config.json"
-PROGRESS_NAME = "progress.json"  # live step counter for the orchestrator's status view
 
 __all__ = ["TrainConfig", "TrainResult", "NonFiniteLossError", "fit", "read_train_result", "checkpoint_path"]
 
@@ -106,7 +105,15 @@ def read_train_result(out: str | os.PathLike) -> TrainResult | None:
         d = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise InputError(str(path), "train result", f"unreadable ({type(exc).__name__})") from exc
-    return TrainResult.from_dict(d) if d.get("complete") else None
+    if not d.get("complete"):
+        return None
+    result = TrainResult.from_dict(d)
+    # the run's files are where its result is now (a store moved or mounted elsewhere keeps its runs)
+    root = Path(out)
+    result.out = root
+    result.checkpoints = {e: root / p.name for e, p in result.checkpoints.items()}
+    result.stage.attrs["checkpoints"] = {str(e): str(p) for e, p in result.checkpoints.items()}
+    return result
 
 
 def _write_json(path: Path, payload: dict) -> None:
@@ -184,20 +191,23 @@ def _check_inputs(cfg: TrainConfig) -> _Inputs:
     return _Inputs(ds, split, stats, train_clips, val_clips, model, device, precision)
 
 
-def fit(cfg: TrainConfig, on_epoch: Callable[[dict], None] | None = None) -> TrainResult:
-    """Train ``cfg.variant`` on ``cfg.dataset``; ``on_epoch(row)`` is called with each epoch's summary row."""
+def fit(cfg: TrainConfig, on_epoch: Callable[[dict], None] | None = None,
+        on_progress: Callable[[dict], None] | None = None) -> TrainResult:
+    """Train ``cfg.variant`` on ``cfg.dataset``; ``on_epoch(row)`` is called with each epoch's summary row,
+    ``on_progress({epoch, epochs, step, steps, loss})`` every few seconds (``ProgressReports``)."""
     inputs = _check_inputs(cfg)
     out = _prepare_out(cfg)  # only now, after every input check, is anything in ``out`` replaced
     threads = torch.get_num_threads()
     if cfg.threads is not None:
         torch.set_num_threads(cfg.threads)
     try:
-        return _train(cfg, inputs, out, on_epoch)
+        return _train(cfg, inputs, out, on_epoch, on_progress)
     finally:
         torch.set_num_threads(threads)
 
 
-def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, on_epoch: Callable[[dict], None] | None) -> TrainResult:
+def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, on_epoch: Callable[[dict], None] | None,
+           on_progress: Callable[[dict], None] | None) -> TrainResult:
     import lightning as L
 
     ds, split, stats, model = inputs.ds, inputs.split, inputs.stats, inputs.model
@@ -248,7 +258,7 @@ def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, on_epoch: Callable[[dic
             enable_checkpointing=False, enable_model_summary=False, enable_progress_bar=cfg.progress,
             use_distributed_sampler=False,
             callbacks=([StderrProgressBar()] if cfg.progress else []) + recalibration
-            + [recorder, ProgressFile(out / PROGRESS_NAME)],
+            + [recorder] + ([ProgressReports(on_progress)] if on_progress else []),
         )
         trainer.fit(module, loader, val_loader(val_clips, mcfg.batch_size, cfg.num_workers) if val_clips else None)
     if trainer.interrupted or len(recorder.rows) != cfg.epochs:

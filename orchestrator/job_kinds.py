@@ -14,7 +14,6 @@ the job's typed configuration (``orchestrator.job_graph``) and hand dalewm's con
 
 from __future__ import annotations
 
-import csv
 import functools
 import time
 from collections.abc import Callable
@@ -42,6 +41,9 @@ class Resources:
         self.train_cpus = max(1, min(r.train_cpus, int(capacity.cpus) or 1))
         self.train_gpus = min(float(r.gpus_per_train), capacity.gpus)
         self.server_gpus = min(float(r.model_server_gpus), capacity.gpus)
+        self.train_resources = dict(r.train_resources)
+        self.server_resources = dict(r.model_server_resources)
+        self.retries = r.job_retries
 
     def demand(self, job: Job) -> Demand:
         return KINDS[job.kind].demand(job, self)
@@ -84,42 +86,36 @@ def run_collect(job: Job, ctx: JobContext, resources: Resources) -> Outcome:
     return Outcome([dataset_stage(out)], {"dataset": str(out)})
 
 
-def _epochs_done(out: Path) -> int:
-    try:
-        with open(out / "losses.csv") as f:
-            return max(0, sum(1 for _ in csv.reader(f)) - 1)
-    except OSError:
-        return 0
-
-
-def _train_progress(out: Path, epochs: int) -> str:
-    """What a running training job shows (its progress file, written by the training task)."""
-    from dalewm.train import PROGRESS_NAME
-    from dalewm.training.progress import read_progress
-
-    live = read_progress(out / PROGRESS_NAME)
-    epoch = min(epochs, _epochs_done(out) + 1)
-    if live and int(live.get("epoch", 0)) == epoch:
-        return f"epoch {epoch}/{epochs} step {live['step']}/{live['steps']} loss {live['loss']:.4g}"
-    return f"epoch {epoch}/{epochs}"
+def _train_progress(live: dict | None) -> str:
+    """What a running training job shows: the newest record its task sent (``ProgressBoard``)."""
+    if not live:
+        return "starting"
+    return f"epoch {live['epoch']}/{live['epochs']} step {live['step']}/{live['steps']} loss {live['loss']:.4g}"
 
 
 def run_train(job: Job, ctx: JobContext, resources: Resources) -> Outcome:
     import ray
 
     from dalewm.train import TrainResult
+    from workers.progress_board import latest_progress, start_progress_board
     from workers.trainer import train_job
 
     c: TrainJob = job.config
     dataset = ctx.outputs_of(c.dataset)["dataset"]
     out = ctx.store.checkpoint_dir(job.id)
-    ref = train_job.options(num_cpus=resources.train_cpus, num_gpus=resources.train_gpus).remote(
-        c.train_config(str(dataset), str(out)))
-    while not ray.wait([ref], timeout=1.0)[0]:
-        ctx.progress(_train_progress(out, c.epochs))
-    result = TrainResult.from_dict(ray.get(ref))
+    board = start_progress_board()
+    try:
+        ref = train_job.options(num_cpus=resources.train_cpus, num_gpus=resources.train_gpus,
+                                resources=resources.train_resources).remote(
+            c.train_config(str(dataset), str(out)), board)
+        while not ray.wait([ref], timeout=1.0)[0]:
+            ctx.progress(_train_progress(latest_progress(board)))
+        result = TrainResult.from_dict(ray.get(ref))
+    finally:
+        ray.kill(board)
     stage = result.stage
     stage.attrs.setdefault("clips_per_second", result.clips_per_second)
+    stage.attrs["checkpoints"] = ctx.store.stored_paths(stage.attrs.get("checkpoints", {}))
     return Outcome([stage], {"checkpoints": {str(e): str(p) for e, p in sorted(result.checkpoints.items())}},
                    device=result.resolved.get("device"))
 
@@ -144,7 +140,7 @@ def run_evaluate(job: Job, ctx: JobContext, resources: Resources) -> Outcome:
     else:
         result = evaluate(model_spec(job, ctx), dataset, c.seeds, c.episodes, workers=resources.sim_workers,
                           cem=c.cem, progress=progress, split_seed=c.split_seed, budget=c.budget,
-                          server_gpus=resources.server_gpus)
+                          server_gpus=resources.server_gpus, server_resources=resources.server_resources)
     return Outcome([result])
 
 
@@ -154,7 +150,9 @@ def run_diagnose(job: Job, ctx: JobContext, resources: Resources) -> Outcome:
     c: DiagnoseJob = job.config
     dataset = ctx.outputs_of(c.dataset)["dataset"]
     results = run_diagnostics(model_spec(job, ctx), dataset, list(c.run), c.diagnostics,
-                              workers=resources.sim_workers, server_options={"num_gpus": resources.server_gpus},
+                              workers=resources.sim_workers,
+                              server_options={"num_gpus": resources.server_gpus,
+                                              "resources": resources.server_resources},
                               progress=lambda stage, done, total: ctx.progress(f"{stage} {done}/{total}"))
     return Outcome(list(results.values()))  # one stage per diagnostic and real cost (plan_real.pose, ...)
 

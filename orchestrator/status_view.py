@@ -60,7 +60,7 @@ class StatusView:
         parts = [f"{finished}/{total} done"]
         if counts.get("skipped"):
             parts.append(f"{counts['skipped']} reused")
-        for key in ("running", "pending", "failed", "blocked"):
+        for key in ("running", "waiting", "pending", "failed", "blocked"):
             if counts.get(key):
                 parts.append(f"{counts[key]} {key}")
         return ", ".join(parts)
@@ -68,6 +68,7 @@ class StatusView:
     def line(self, snap: dict) -> str:
         head = f"[{self.sweep_name}] {self.counts_text(snap['counts'], snap['total'])}"
         jobs = [f"{r['label']}: {r['progress'] or r['kind']} ({r['elapsed_s']:.0f}s)" for r in snap["running"].values()]
+        jobs += [f"{r['label']}: waiting for {r['waiting_for']}" for r in snap.get("waiting", {}).values()][:3]
         return head + (" | " + " | ".join(jobs) if jobs else "")
 
     def _tick(self, final: bool = False) -> None:
@@ -89,7 +90,7 @@ class StatusView:
         for job_id in sorted(new):
             r = snap["running"][job_id]
             self._write(f"[{self.sweep_name}] start {r['kind']:<9} {r['label']}\n")
-        if snap["running"] and time.monotonic() - self._last_log >= self.log_every_s:
+        if (snap["running"] or snap.get("waiting")) and time.monotonic() - self._last_log >= self.log_every_s:
             self._last_log = time.monotonic()
             self._write(self.line(snap) + "\n")
 

@@ -61,6 +61,7 @@ class JobState(StrEnum):
     FAILED = "failed"
     SKIPPED = "skipped"
     BLOCKED = "blocked"
+    WAITING = "waiting"   # ready, but what it needs is not free on the cluster now
 
 
 DONE, FAILED = JobState.DONE, JobState.FAILED
@@ -126,7 +127,7 @@ class JobRecord:
     duration_s: float
     error: str | None = None
     provenance: dict | None = None
-    outputs: dict | None = None   # dataset path, checkpoint paths by epoch, report path
+    outputs: dict | None = None   # dataset path, checkpoint paths by epoch, report path (relative to the store root)
 
     def attrs(self, stages: list[StageResult]) -> dict:
         return jsonable({
@@ -173,7 +174,7 @@ class ResultStore:
     """A store directory. ``writable=True`` creates it if needed and refuses what cannot be written."""
 
     def __init__(self, root: str | os.PathLike, *, writable: bool = False, where: str = "--store"):
-        self.root = Path(root)
+        self.root = Path(os.path.abspath(root))  # jobs in other processes and on other nodes get absolute paths
         self.where = where
         self.writer = RecordWriter(self.commit)   # the store's one writer (the orchestrator's)
         if (self.root / "zarr.json").exists():
@@ -220,6 +221,24 @@ class ResultStore:
 
     def report_dir(self, sweep_name: str) -> Path:
         return self.root / "reports" / sweep_name
+
+    def stored_paths(self, outputs):
+        """A job's outputs as its record keeps them: every path under the store relative to the store's
+        root, so a store that is moved, copied or mounted elsewhere still finds its files."""
+        if isinstance(outputs, dict):
+            return {k: self.stored_paths(v) for k, v in outputs.items()}
+        if isinstance(outputs, (str, Path)):
+            path = Path(os.path.abspath(outputs))
+            return path.relative_to(self.root).as_posix() if path.is_relative_to(self.root) else str(outputs)
+        return outputs
+
+    def local_paths(self, outputs):
+        """A record's outputs as paths on this machine (relative ones resolved against the store's root)."""
+        if isinstance(outputs, dict):
+            return {k: self.local_paths(v) for k, v in outputs.items()}
+        if isinstance(outputs, str):
+            return str(self.root / outputs)
+        return outputs
 
     def remove_leftovers(self) -> list[Path]:
         """Remove what writers killed mid-write left: records half-assembled in ``.staging`` (or an old record

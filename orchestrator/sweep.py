@@ -146,6 +146,12 @@ class ResourcesSection(Config):
     """GPUs per training job (ignored where the cluster has none)"""
     model_server_gpus: float = Field(0.5, ge=0)
     """GPUs for the model server of an evaluation (ignored without GPUs)"""
+    train_resources: dict[str, PositiveFloat] = {}
+    """custom Ray resources each training job needs, e.g. {accelerator_h100: 1} (nodes must offer them)"""
+    model_server_resources: dict[str, PositiveFloat] = {}
+    """custom Ray resources the model server of an evaluation or diagnosis needs"""
+    job_retries: NonNegativeInt = 2
+    """times a job is run again when Ray loses its work (a worker process or node died)"""
 
 
 class Sweep(Config):

@@ -170,7 +170,8 @@ def run_chunks(chunks: list[list[EpisodeSpec]], resolution: int, submit: Callabl
 def evaluate(model_spec: dict, dataset_path, eval_seeds: Sequence[int] = (0, 1, 2), episodes: int = 50,
              workers: int = 2, cem: CEMConfig = CEMConfig(), progress: Callable[[int, int], None] | None = None, *,
              split_seed: int = 0, budget: int = BUDGET, server=None, model_key: str = "model",
-             server_gpus: float = 0.0, max_batch: int = 64, max_wait_ms: float = 50.0,
+             server_gpus: float = 0.0, server_resources: dict[str, float] | None = None, max_batch: int = 64,
+             max_wait_ms: float = 50.0,
              chunk_episodes: int | None = None, max_failures: int = 3, name: str | None = None,
              report: dict | None = None) -> StageResult:
     """Evaluate ``model_spec`` online on ``dataset_path``: ``episodes`` MPC episodes per evaluation seed.
@@ -179,7 +180,8 @@ def evaluate(model_spec: dict, dataset_path, eval_seeds: Sequence[int] = (0, 1, 
     ``model_key`` (else one is started for this evaluation and stopped afterwards). ``progress(done,
     total)`` is called as episodes finish. ``max_wait_ms`` (default 50, for a server started here): how
     long a batch waits after its first request for more; long enough to catch the other workers'
-    requests of the same lock-step round, short against a plan. ``name`` names the actors
+    requests of the same lock-step round, short against a plan. ``server_gpus`` and ``server_resources``
+    (custom Ray resources) place a server started here. ``name`` names the actors
     (``name/server``, ``name/simK.G``).
     ``report`` (a dict) receives run statistics that are not results: wall time, server statistics
     and fault counts. Returns StageResult(stage='evaluate').
@@ -193,7 +195,8 @@ def evaluate(model_spec: dict, dataset_path, eval_seeds: Sequence[int] = (0, 1, 
     own_server = server is None
     if own_server:
         server = start_model_server({model_key: model_spec}, num_gpus=server_gpus, max_batch=max_batch,
-                                    max_wait_ms=max_wait_ms, name=f"{name}/server" if name else None)
+                                    max_wait_ms=max_wait_ms, name=f"{name}/server" if name else None,
+                                    resources=server_resources)
     try:
         info: ModelInfo = ray.get(server.info.remote(model_key))
         check_compatible(info, ds, split)

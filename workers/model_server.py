@@ -284,15 +284,18 @@ def stop_model_server(server, timeout_s: float = 10.0) -> None:
 def start_model_server(models: dict[str, dict], *, num_gpus: float = 0.0, num_cpus: float = 0.0, max_batch: int = 64,
                        max_wait_ms: float = 5.0, max_restarts: int = 3, max_task_retries: int = 3,
                        name: str | None = None, wait: bool = True, omp_wait_policy: str | None = "PASSIVE",
-                       **kwargs):
+                       resources: dict[str, float] | None = None, **kwargs):
     """A ModelServer actor with restart and retry settings; with ``wait`` it returns once models are loaded.
 
     ``omp_wait_policy`` goes into the actor's environment before torch loads: with OpenMP's default
     spinning, torch threads that share cores with simulation workers (or anything else) slowed
     down 5-20x in measurements on a 2-core machine; passive waiting costs large ops nothing.
+    ``resources``: custom Ray resources it needs (a node label standing for an accelerator, say).
     """
     options = dict(num_gpus=num_gpus, num_cpus=num_cpus, max_restarts=max_restarts,
                    max_task_retries=max_task_retries, max_concurrency=1000)
+    if resources:  # custom resources: the server goes to the nodes that offer them
+        options["resources"] = dict(resources)
     if omp_wait_policy:
         options["runtime_env"] = {"env_vars": {"OMP_WAIT_POLICY": str(omp_wait_policy)}}
     if name:

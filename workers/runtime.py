@@ -34,7 +34,8 @@ def init_ray(num_cpus: int | None = None, address: str | None = None, num_gpus: 
     cpus = num_cpus if num_cpus is not None else os.cpu_count() or 1
     if cpus < 1:
         raise InputError("--num-cpus", str(cpus), "must be at least 1")
-    ray.init(num_cpus=cpus, num_gpus=num_gpus if num_gpus is not None else _local_gpus(),
+    # address="local": always a new runtime, never a cluster that happens to run on this machine
+    ray.init(address="local", num_cpus=cpus, num_gpus=num_gpus if num_gpus is not None else _local_gpus(),
              include_dashboard=False, object_store_memory=OBJECT_STORE_BYTES, logging_level="ERROR",
              log_to_driver=True, configure_logging=True)
     return ray
@@ -77,6 +78,22 @@ def check_address(address: str, timeout_s: float = 2.0) -> None:
         raise InputError("--address", address, f"no Ray cluster answers there ({exc.strerror or exc})") from None
     if len(head) < 9 or head[3] != _SETTINGS:
         raise InputError("--address", address, "something answers there, but not a Ray cluster (no gRPC server)")
+
+
+def describe_cluster(address: str | None = None) -> str:
+    """One line on the Ray runtime this process uses: which cluster, its nodes and what is free now."""
+    import ray
+
+    ctx = ray.get_runtime_context()
+    nodes = [n for n in ray.nodes() if n.get("Alive")]
+    total, free = ray.cluster_resources(), ray.available_resources()
+    amounts = [f"{free.get(k, 0.0):g} of {total[k]:g} {k}" for k in ("CPU", "GPU") if total.get(k)]
+    custom = sorted(k for k in total if k not in ("CPU", "GPU", "memory", "object_store_memory")
+                    and not k.startswith(("node:", "accelerator_type:")))
+    amounts += [f"{free.get(k, 0.0):g} of {total[k]:g} {k}" for k in custom]
+    where = (f"joined the Ray cluster at {address} (GCS {ctx.gcs_address})" if address
+             else f"using an embedded Ray runtime on this machine (GCS {ctx.gcs_address})")
+    return f"{where}: {len(nodes)} node{'s' if len(nodes) != 1 else ''}, free now {', '.join(amounts) or 'nothing'}"
 
 
 def _local_gpus() -> int:

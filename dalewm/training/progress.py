@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import json
-import os
 import sys
 import time
-from pathlib import Path
+from collections.abc import Callable
 
 from lightning.pytorch.callbacks import Callback, ProgressBar
 from tqdm import tqdm
@@ -44,32 +42,26 @@ class StderrProgressBar(ProgressBar):
         self.on_train_epoch_end(trainer, pl_module)
 
 
-class ProgressFile(Callback):
-    """Writes {epoch, step, steps, loss} to a small JSON file every few seconds (replaced atomically).
+class ProgressReports(Callback):
+    """Calls ``report({epoch, epochs, step, steps, loss})`` every few seconds and at each epoch's end.
 
-    A training job runs in another process (a Ray task, maybe on another node); the orchestrator's live
-    view reads this file beside the checkpoints to show the step within the epoch.
+    A training job runs in another process (a Ray task, maybe on another node): its caller passes a
+    ``report`` that sends the record to the orchestrator (through Ray, never through a shared file).
     """
 
-    def __init__(self, path, every_s: float = 2.0):
+    def __init__(self, report: Callable[[dict], None], every_s: float = 2.0):
         super().__init__()
-        self.path, self.every_s, self._last = Path(path), float(every_s), 0.0
+        self.report, self.every_s, self._last = report, float(every_s), 0.0
+
+    def _send(self, trainer, pl_module, step: int) -> None:
+        self._last = time.monotonic()
+        steps = max(1, pl_module.steps)
+        self.report({"epoch": trainer.current_epoch + 1, "epochs": int(trainer.max_epochs), "step": step,
+                     "steps": int(trainer.num_training_batches), "loss": pl_module.sums["loss_total"] / steps})
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
-        now = time.monotonic()
-        if now - self._last < self.every_s:
-            return
-        self._last = now
-        steps = max(1, pl_module.steps)
-        record = {"epoch": trainer.current_epoch + 1, "step": batch_idx + 1,
-                  "steps": int(trainer.num_training_batches), "loss": pl_module.sums["loss_total"] / steps}
-        tmp = self.path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(record))
-        os.replace(tmp, self.path)
+        if time.monotonic() - self._last >= self.every_s:
+            self._send(trainer, pl_module, batch_idx + 1)
 
-
-def read_progress(path) -> dict | None:
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return None
+    def on_train_epoch_end(self, trainer, pl_module) -> None:
+        self._send(trainer, pl_module, int(trainer.num_training_batches))

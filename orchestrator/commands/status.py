@@ -28,19 +28,22 @@ def run(args) -> int:
     store = ResultStore(args.store)
     records = store.records()
     live = store.read_status() or {}
-    running_now = live.get("running", {}) if (not live.get("final") and _alive(live.get("pid"))
-                                             and time.time() - live.get("heartbeat_unix", 0) < 30) else {}
+    fresh = not live.get("final") and _alive(live.get("pid")) and time.time() - live.get("heartbeat_unix", 0) < 30
+    running_now = live.get("running", {}) if fresh else {}
+    waiting_now = live.get("waiting", {}) if fresh else {}
     sweeps = store.sweeps()
     if not sweeps:
         print(f"{store.root}: no sweeps yet")
         return 0
     for s in sweeps:
-        counts = {"done": 0, "failed": 0, "running": 0, "pending": 0}
+        counts = {"done": 0, "failed": 0, "running": 0, "waiting": 0, "pending": 0}
         failed = []
         for job in s["jobs"]:
             rec = records.get(job["id"])
             if job["id"] in running_now:
                 counts["running"] += 1
+            elif job["id"] in waiting_now and rec is None:
+                counts["waiting"] += 1
             elif rec is None:
                 counts["pending"] += 1
             else:
@@ -57,4 +60,6 @@ def run(args) -> int:
         if live.get("sweep") == s["name"]:
             for r in running_now.values():
                 print(f"  running: {r['label']}: {r.get('progress') or r['kind']} ({r['elapsed_s']:.0f}s)")
+            for r in waiting_now.values():
+                print(f"  waiting: {r['label']}: for {r['waiting_for']}")
     return 0

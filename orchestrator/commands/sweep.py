@@ -75,13 +75,19 @@ def execute(graph, store, ray, definition: dict, source: str, stream=None, halt=
     from orchestrator.scheduler import Demand, Scheduler
     from orchestrator.status_view import StatusView
 
-    total = ray.cluster_resources()
-    capacity = Demand(float(total.get("CPU", 1)), float(total.get("GPU", 0)))
+    def cluster() -> tuple[Demand, Demand]:
+        total, free = ray.cluster_resources(), ray.available_resources()
+        return (Demand(float(total.get("CPU", 0)), float(total.get("GPU", 0))),
+                Demand(float(free.get("CPU", 0)), float(free.get("GPU", 0))))
+
+    capacity = cluster()[0]
+    capacity = Demand(capacity.cpus or 1.0, capacity.gpus)
     resources = Resources(graph, capacity)
     key = store.write_sweep(graph, definition, source)
     scheduler = Scheduler(graph, store, runners(resources), resources.demand, capacity,
                           max_threads=max(2, int(capacity.cpus) + 2), reusable=reusable, reads_store=reads_store,
-                          view=StatusView(graph.sweep.name, store, stream=stream), halt=halt)
+                          view=StatusView(graph.sweep.name, store, stream=stream), halt=halt, cluster=cluster,
+                          retries=resources.retries)
     summary = scheduler.run()
     store.finish_sweep_run(key, summary.exit_code, summary.counts())
     return summary
@@ -110,13 +116,14 @@ def run(args) -> int:
         return 0
     store = ResultStore(args.store, writable=True)  # refuses a foreign / incompatible / unwritable store
     from orchestrator.store_lock import StoreLock
-    from workers.runtime import init_ray
+    from workers.runtime import describe_cluster, init_ray
 
     lock = StoreLock(store.root, wait=args.wait)
     try:
         if store.root.is_dir():  # an existing store: refuse a second writer or a taken name before starting Ray
             _claim(lock, graph, store, args)
         ray = init_ray(num_cpus=args.num_cpus, address=args.address)  # an unreachable --address: exit 2, nothing written
+        sys.stderr.write(f"orchestrator: {describe_cluster(args.address)}\n")
         if not lock.held:  # a new store: its directory is made only once Ray answered
             _claim(lock, graph, store, args)
         store.create()
@@ -133,12 +140,16 @@ def run(args) -> int:
     sys.stderr.write(summary_text(graph, summary) + "\n")
     if summary.halted:
         sys.stderr.write(f"orchestrator: stopped early: {summary.halted}\n")
+    if summary.retried:
+        by = graph.by_id()
+        sys.stderr.write("orchestrator: run again after Ray lost their work: " + ", ".join(
+            f"{by[j].label} ({n}x)" for j, n in sorted(summary.retried.items())) + "\n")
     agg = graph.of_kind(JobKind.AGGREGATE)
     if agg and summary.states.get(agg[0].id) in (JobState.DONE, JobState.SKIPPED):
         rec = store.record(agg[0].id) or {}
         report = (rec.get("outputs") or {}).get("report")
         if report:
-            print(f"report: {report}")
+            print(f"report: {store.local_paths(report)}")
     print(f"store: {store.root} ({summary.counts().get('done', 0)} jobs run, "
           f"{summary.counts().get('skipped', 0)} reused, {len(summary.errors)} failed)")
     return summary.exit_code

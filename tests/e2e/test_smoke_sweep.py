@@ -83,3 +83,28 @@ def test_status_query_and_compare_read_the_store(smoke_store, capsys, tmp_path):
     assert lines[0].startswith("sweep,task,epoch,metric,real_cost,variant") and len(lines) > 1
     assert main(["report", "--store", str(smoke_store), "--out", str(tmp_path / "r")]) == 0
     assert (tmp_path / "r" / "report.md").is_file()
+
+
+def test_a_moved_store_resumed_from_elsewhere_reruns_nothing_and_answers_the_same(smoke_store, capsys, tmp_path,
+                                                                                  monkeypatch):
+    """Records keep paths relative to the store's root: a copy in another directory, resumed through a
+    relative --store from another working directory, reuses every job and gives the same query."""
+    import shutil
+
+    records = ResultStore(smoke_store).records()
+    for rec in records.values():
+        for path in json.dumps(rec["outputs"]).split('"'):
+            assert not path.startswith("/"), (rec["label"], rec["outputs"])
+    assert main(["query", "--store", str(smoke_store), "--format", "csv"]) == 0
+    before = capsys.readouterr().out
+    moved = tmp_path / "elsewhere" / "copy"
+    shutil.copytree(smoke_store, moved)
+    (tmp_path / "cwd").mkdir()
+    monkeypatch.chdir(tmp_path / "cwd")
+    assert main(["sweep", str(REPO / "sweeps" / "smoke.yaml"), "--store", "../elsewhere/copy"]) == 0
+    out = capsys.readouterr().out
+    assert "0 jobs run" in out and f"report: {moved.resolve()}/reports/smoke/report.md" in out
+    assert {k: v["finished"] for k, v in ResultStore(moved).records().items()} == \
+        {k: v["finished"] for k, v in records.items()}
+    assert main(["query", "--store", "../elsewhere/copy", "--format", "csv"]) == 0
+    assert capsys.readouterr().out == before

@@ -104,3 +104,68 @@ def test_a_failed_ray_task_is_reported_by_its_own_error():
     wrapped = RayTaskError("train_job", "Traceback (most recent call last):\n  ...", cause)
     assert _headline(wrapped) == "InputError: train config: preset: dataset is 64 px, preset tiny needs 32"
     assert _headline(ValueError("bad\nmore")) == "ValueError: bad"
+
+
+def test_a_job_whose_ray_work_was_lost_runs_again_and_a_bug_does_not(tmp_path):
+    """A job that fails because Ray lost its worker or node is run again (up to ``retries``); the job's
+    own error is recorded at once."""
+    import ray.exceptions
+
+    from orchestrator.scheduler import is_lost_work
+
+    graph = _graph()
+    store = ResultStore(tmp_path / "s", writable=True)
+    store.create()
+    lost, bug = graph.of_kind("train")[:2]
+    tries: dict[str, int] = {}
+    base = Recorder().runner()
+
+    def run(job, ctx):
+        tries[job.id] = tries.get(job.id, 0) + 1
+        if job.id == lost.id and tries[job.id] == 1:
+            raise ray.exceptions.NodeDiedError("node 1234 died")
+        if job.id == bug.id:
+            raise ValueError("a bug")
+        return base(job, ctx)
+
+    summary = Scheduler(graph, store, {k: run for k in ("collect", "train", "evaluate", "diagnose", "aggregate")},
+                        lambda j: Demand(1, 0), Demand(2, 0), retries=2).run()
+    assert summary.states[lost.id] == DONE and summary.retried == {lost.id: 1} and tries[lost.id] == 2
+    assert summary.states[bug.id] == FAILED and tries[bug.id] == 1
+    assert is_lost_work(ray.exceptions.RayTaskError("f", "tb", ray.exceptions.WorkerCrashedError()))
+    assert not is_lost_work(RuntimeError("boom"))
+
+
+def test_a_job_waits_while_others_hold_what_it_needs_and_shows_what_it_waits_for(tmp_path):
+    """On a shared cluster a job is started only when its demand is free; meanwhile the snapshot (what
+    ``status`` and the live view show) lists it as waiting for what it needs, not as running."""
+    graph = _graph()
+    store = ResultStore(tmp_path / "s", writable=True)
+    store.create()
+    free = {"cpus": 0.0}  # another sweep holds both CPUs at first
+    seen = []
+
+    def cluster():
+        return Demand(2, 0), Demand(free["cpus"], 0)
+
+    rec = Recorder()
+    sched = Scheduler(graph, store, {k: rec.runner() for k in ("collect", "train", "evaluate", "diagnose",
+                                                               "aggregate")},
+                      lambda j: Demand(1, 0), Demand(2, 0), cluster=cluster)
+
+    def release():
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not sched.snapshot().get("waiting"):
+            time.sleep(0.05)
+        seen.append(sched.snapshot())
+        free["cpus"] = 2.0
+
+    helper = threading.Thread(target=release)
+    helper.start()
+    summary = sched.run()
+    helper.join()
+    snap = seen[0]
+    assert not snap["running"] and snap["counts"]["waiting"] == 1 and rec.order[0] == graph.jobs[0].id
+    (waiting,) = snap["waiting"].values()
+    assert waiting["waiting_for"] == "1 CPU (free now: 0 of 2 CPU; others hold 2 CPU)"
+    assert summary.exit_code == 0 and summary.counts() == {DONE: len(graph.jobs)}

@@ -37,3 +37,25 @@ def test_train_job_uses_the_gpu_ray_assigns(ray_session, tiny_tworoom, tmp_path)
     else:  # the session's logical GPU has no CUDA device behind it: the job asks for cuda and says so
         with pytest.raises(Exception, match="cuda requested but no CUDA device"):
             ray_session.get(ref)
+
+
+def test_progress_travels_through_ray_and_a_moved_run_is_still_the_same_run(ray_session, tiny_tworoom, tmp_path):
+    """The task sends its step-level progress to a board the caller reads (no file in the run's
+    directory); a finished run moved to another directory is returned with its checkpoints there."""
+    import shutil
+
+    from workers.progress_board import latest_progress, start_progress_board
+    from workers.trainer import train_job
+
+    board = start_progress_board()
+    cfg = _cfg(tiny_tworoom, tmp_path / "run", epochs=2)
+    result = TrainResult.from_dict(ray_session.get(train_job.options(num_gpus=0).remote(cfg, board)))
+    assert latest_progress(board) == {"epoch": 2, "epochs": 2, "step": 2, "steps": 2,
+                                      "loss": pytest.approx(result.losses["loss_total"][-1], rel=1e-6)}
+    assert not any(p.suffix in (".json",) and "progress" in p.name for p in (tmp_path / "run").iterdir())
+    ray_session.kill(board)
+    shutil.move(tmp_path / "run", tmp_path / "moved")
+    again = TrainResult.from_dict(ray_session.get(train_job.options(num_gpus=0).remote(
+        cfg.model_copy(update={"out": str(tmp_path / "moved")}))))
+    assert again.losses == result.losses
+    assert again.checkpoints == {1: tmp_path / "moved" / "epoch_001.ckpt", 2: tmp_path / "moved" / "epoch_002.ckpt"}
