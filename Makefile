@@ -9,7 +9,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 export PYTHONUNBUFFERED := 1
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install test chaos smoke bench clean
+.PHONY: install test chaos smoke bench gpu-check clean
 
 install: $(STAMP)
 
@@ -36,3 +36,6 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
+# on a GPU machine (no install step: it keeps the machine's CUDA torch); see bench/gpu_check.py
+gpu-check:
+	bash bench/gpu_check.sh $(GPU_CHECK_ARGS)

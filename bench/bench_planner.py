@@ -118,7 +118,7 @@ def make_requests(n: int, resolution: int, cfg: CEMConfig) -> list[PlanRequest]:
 
     # unit action statistics and the box [-1, 1]^2: the planner projects its candidates as in evaluation
     normalizer = ActionNormalizer(np.zeros(2), np.ones(2), -np.ones(2), np.ones(2))
-    return [PlanRequest(obs(), obs(), seed=i, cem=cfg, normalizer=normalizer) for i in range(n)]
+    return [PlanRequest(obs(), obs(), seed=i, solver=cfg, normalizer=normalizer) for i in range(n)]
 
 
 def time_plan(model, requests, per_call) -> tuple[float, float]:

@@ -6,7 +6,7 @@ aggregate, plus one evaluate job per (dataset, reference) for the references of
 which need no training.
 
 Every job carries a typed configuration built from dalewm's own (``CollectConfig``, ``TrainSettings``,
-``EvaluationConfig`` with its ``CEMConfig``, ``DiagnosticsConfig``) plus the ids of the jobs it
+``EvaluationConfig`` with its solver's config, ``DiagnosticsConfig``) plus the ids of the jobs it
 consumes; the workers receive those same objects. A job's id is the hash of that configuration (every
 field that changes its numbers, the ids of the jobs it consumes and the store format), never of
 resources or the sweep's name, so a re-run finds its finished jobs and a changed configuration gets
@@ -26,6 +26,7 @@ from dalewm.config import Config
 from dalewm.data.collect import CollectConfig
 from dalewm.diagnostics.config import DIAGNOSTICS, DiagnosticsConfig
 from dalewm.planning.cem import CEMConfig
+from dalewm.planning.solvers import SolverConfig
 from dalewm.planning.evaluation import EvaluationConfig
 from dalewm.training.config import TrainConfig, TrainSettings
 from orchestrator.store import STORE_FORMAT
@@ -111,7 +112,7 @@ class EvaluateJob(EvaluationConfig):
     epoch: int | None = None
     reference: str | None = None
     """oracle | greedy | random; None: a checkpoint"""
-    cem: CEMConfig | None = Field(default_factory=CEMConfig)
+    solver: SolverConfig | None = Field(default_factory=CEMConfig)
     """the planner; None for a model-free reference (it does not plan)"""
 
     @property
@@ -259,15 +260,17 @@ def checkpoint_jobs(sweep: Sweep, train: Job) -> list[Job]:
 
 def reference_jobs(sweep: Sweep, task: str, collect: Job) -> list[Job]:
     """The evaluate jobs of the sweep's references on ``collect``'s dataset: the variants' episodes
-    (same episodes per seed, seeds and budget); only the oracle plans, so only its job names the CEM."""
+    (same episodes per seed, seeds and budget); only the oracle plans, so only its job names the solver
+    and the warm start."""
     ev = sweep.evaluate
     if ev is None:
         return []
     out = []
     for name in ev.references:
-        config = EvaluateJob(**ev.evaluation().model_dump(exclude={"cem"}), task=task, dataset=collect.id,
-                             reference=name, split_seed=sweep.dataset.split_seed,
-                             cem=ev.cem if name == "oracle" else None)
+        plans = name == "oracle"
+        config = EvaluateJob(**ev.evaluation().model_dump(exclude={"solver", "warm_start"}), task=task,
+                             dataset=collect.id, reference=name, split_seed=sweep.dataset.split_seed,
+                             solver=ev.solver if plans else None, warm_start=ev.warm_start and plans)
         out.append(_make(JobKind.EVALUATE, config, (collect.id,), f"{task} {name} (reference) evaluate"))
     return out
 

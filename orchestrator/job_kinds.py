@@ -135,12 +135,13 @@ def run_evaluate(job: Job, ctx: JobContext, resources: Resources) -> Outcome:
     progress = lambda done, total: ctx.progress(f"{done}/{total} episodes")  # noqa: E731
     if c.is_reference:  # the oracle or a model-free controller on the dataset's evaluation episodes
         result = evaluate_reference(c.reference, dataset, c.seeds, c.episodes, workers=resources.sim_workers,
-                                    cem=c.cem or CEMConfig(), progress=progress, split_seed=c.split_seed,
-                                    budget=c.budget)
+                                    solver=c.solver or CEMConfig(), progress=progress, warm_start=c.warm_start,
+                                    split_seed=c.split_seed, budget=c.budget)
     else:
         result = evaluate(model_spec(job, ctx), dataset, c.seeds, c.episodes, workers=resources.sim_workers,
-                          cem=c.cem, progress=progress, split_seed=c.split_seed, budget=c.budget,
-                          server_gpus=resources.server_gpus, server_resources=resources.server_resources)
+                          solver=c.solver, progress=progress, warm_start=c.warm_start, split_seed=c.split_seed,
+                          budget=c.budget, server_gpus=resources.server_gpus,
+                          server_resources=resources.server_resources)
     return Outcome([result])
 
 

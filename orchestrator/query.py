@@ -2,7 +2,8 @@
 and the per-unit samples that the paired statistics compare.
 
 A row carries the job's configuration (sweep, task, variant, alpha, beta, ..., train_seed, epoch,
-eval_seed) and metric, real_cost, value, n. ``real_cost`` names the real cost a diagnostic was measured
+solver, eval_seed) and metric, real_cost, value, n; ``solver`` is an online evaluation's planner (cem,
+icem, mppi, gradient) and None for other jobs. ``real_cost`` names the real cost a diagnostic was measured
 against (``paper``, or ``pose`` on PushT: plan_real, cem_stage and margin; stage ``plan_real.pose``);
 it is None for metrics without one. Only the newest definition of each sweep name is read, so results of
 an older configuration never mix into a sweep's rows.
@@ -28,8 +29,8 @@ from orchestrator.job_graph import Arm, is_reference_job
 from orchestrator.sweep import WEIGHT_NAMES
 
 COLUMNS = ("sweep", "task", "variant", "arm", "alpha", "beta", "lambda_sig", "reward_weight", "value_weight",
-           "train_seed", "epoch", "eval_seed", "metric", "real_cost", "value", "n", "undefined", "stage", "preset",
-           "job")
+           "train_seed", "epoch", "solver", "eval_seed", "metric", "real_cost", "value", "n", "undefined", "stage",
+           "preset", "job")
 
 
 @dataclass
@@ -49,11 +50,12 @@ class Unit:
     train_seed: int | None
     preset: str
     epoch: int | None
+    solver: str | None = None  # the planning solver of an online evaluation (cem, icem, mppi, gradient)
 
     def columns(self) -> dict:
         return {"sweep": self.sweep, "task": self.task, "variant": self.variant, "arm": self.arm,
                 **{k: self.weights.get(k) for k in WEIGHT_NAMES}, "train_seed": self.train_seed,
-                "epoch": self.epoch, "preset": self.preset}
+                "epoch": self.epoch, "solver": self.solver, "preset": self.preset}
 
 
 def _units(store: ResultStore) -> list[tuple[Unit, dict, dict]]:
@@ -69,16 +71,17 @@ def _units(store: ResultStore) -> list[tuple[Unit, dict, dict]]:
             rec = records.get(job["id"])
             if rec is None or rec.get("state") != DONE:
                 continue
+            solver = (job["config"].get("solver") or {}).get("kind") if job["kind"] == "evaluate" else None
             if is_reference_job(job):
                 name = job["config"]["reference"]
                 out.append((Unit(sweep["name"], job["config"]["task"], name, name, {}, None, None,
-                                 presets.get(job["config"]["task"]), None), job, rec))
+                                 presets.get(job["config"]["task"]), None, solver), job, rec))
                 continue
             train = job if job["kind"] == "train" else jobs[job["config"]["train"]]
             c = train["config"]
             arm = Arm(variant=c["variant"], **{k: c[k] for k in WEIGHT_NAMES})
             unit = Unit(sweep["name"], c["task"], c["variant"], arm.label, arm.weights, arm,
-                        int(c["seed"]), c["preset"], job["config"].get("epoch"))
+                        int(c["seed"]), c["preset"], job["config"].get("epoch"), solver)
             out.append((unit, job, rec))
     return out
 

@@ -2,7 +2,7 @@
 
 Layout (see ``LAYOUT`` for the README text)::
 
-    STORE/zarr.json                      root group; attrs.format = STORE_FORMAT ("dalewm-results/3")
+    STORE/zarr.json                      root group; attrs.format = STORE_FORMAT ("dalewm-results/4")
     STORE/jobs/<job id>/zarr.json        one group per finished or failed job: attrs = the job record
     STORE/jobs/<job id>/<stage>/...      one group per StageResult: arrays with dimension_names,
                                          attrs.metrics {name: {value, n[, per_unit]}}, attrs.result_attrs
@@ -48,8 +48,9 @@ if TYPE_CHECKING:
 
 # Part of every job id: a new store format never reuses old results. 2: job configurations are the
 # typed configs of orchestrator.job_graph (training settings gained weight_decay and logger). 3: every
-# metric with per-unit values names them (``per_unit``), so readers need no table of metric names.
-STORE_FORMAT = "dalewm-results/3"
+# metric with per-unit values names them (``per_unit``), so readers need no table of metric names. 4: an
+# evaluation names its solver (``solver: {kind, ...}`` instead of ``cem``) and whether it warm-starts.
+STORE_FORMAT = "dalewm-results/4"
 
 
 class JobState(StrEnum):

@@ -26,6 +26,7 @@ from dalewm.envs import TASK_NAMES
 from dalewm.errors import InputError, input_error
 from dalewm.model.config import PRESETS, VARIANTS, resolve_weights
 from dalewm.planning.cem import CEMConfig
+from dalewm.planning.solvers import needs_gradient
 from dalewm.planning.evaluation import EvaluationConfig
 from dalewm.planning.references import REFERENCES, ROLES
 from dalewm.training.config import TrainSettings
@@ -39,7 +40,7 @@ VARIANT_WEIGHTS: dict[str, dict[str, float]] = {name: w.to_dict() for name, w in
 # SPEC section 4: who collects each task's data.
 DEFAULT_POLICY = {"pusht": "expert", "tworoom": "expert", "reacher": "random", "cube": "expert"}
 
-# diagnostics settings that default to the online planner's (evaluate.cem) when the file leaves them out
+# diagnostics settings that default to the online CEM's (evaluate.solver, kind cem) when the file leaves them out
 CEM_SHARED = ("samples", "iterations", "elites", "var_scale", "horizon")
 
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
@@ -109,6 +110,10 @@ class EvaluateSection(EvaluationConfig):
     def _check_references(self):
         if len(set(self.references)) != len(self.references):
             raise ValueError("references: names a reference twice")
+        if needs_gradient(self.solver) and "oracle" in self.references:
+            raise ValueError(f"solver: the {self.solver.kind} solver needs a differentiable model, and the oracle "
+                             f"reference plans on the simulator (leave oracle out of references, or plan with "
+                             f"cem, icem or mppi)")
         return self
 
     def evaluation(self) -> EvaluationConfig:
@@ -117,7 +122,8 @@ class EvaluateSection(EvaluationConfig):
 
 class DiagnosticsSection(DiagnosticsConfig):
     """Which diagnostics run on every evaluated checkpoint (``run``), and their DiagnosticsConfig sizes;
-    the CEM settings (samples, iterations, elites, var_scale, horizon) default to ``evaluate.cem``."""
+    the CEM settings (samples, iterations, elites, var_scale, horizon) default to the online solver's when
+    it is a CEM (``evaluate.solver``)."""
 
     run: list[Literal[DIAGNOSTICS]] = Field(default_factory=list)
     """diagnostics to run (an empty list: none)"""
@@ -188,7 +194,9 @@ class Sweep(Config):
 
     @property
     def online_cem(self) -> CEMConfig | None:
-        return self.evaluate.cem if self.evaluate is not None else None
+        """The online planner when it is a CEM (the CEM-stage diagnostics then default to its sizes)."""
+        solver = self.evaluate.solver if self.evaluate is not None else None
+        return solver if isinstance(solver, CEMConfig) else None
 
     def diagnostics_config(self) -> DiagnosticsConfig:
         return self.diagnostics.config(self.online_cem)

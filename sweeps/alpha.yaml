@@ -20,7 +20,7 @@ evaluate:
   episodes: 50
   seeds: [0, 1, 2]
   budget: 50
-  cem: {samples: 300, iterations: 30, elites: 30, horizon: 5, receding_horizon: 5, var_scale: 1.0}
+  solver: {samples: 300, iterations: 30, elites: 30, horizon: 5, receding_horizon: 5, var_scale: 1.0}
 diagnostics:
   run: [plan_real, cem_stage, disp_action_spearman]
   seed: 0

@@ -20,7 +20,7 @@ evaluate:
   episodes: 50
   seeds: [0, 1, 2]
   budget: 50
-  cem: {samples: 300, iterations: 30, elites: 30, horizon: 5, receding_horizon: 5, var_scale: 1.0}
+  solver: {samples: 300, iterations: 30, elites: 30, horizon: 5, receding_horizon: 5, var_scale: 1.0}
 resources:
   sim_workers: 8
   train_cpus: 4

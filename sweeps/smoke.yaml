@@ -23,7 +23,7 @@ evaluate:
   episodes: 3
   seeds: [0, 1]
   budget: 50
-  cem: {samples: 32, iterations: 3, elites: 4, horizon: 5, receding_horizon: 5, var_scale: 1.0}
+  solver: {samples: 32, iterations: 3, elites: 4, horizon: 5, receding_horizon: 5, var_scale: 1.0}
 diagnostics:
   run: [plan_real, cem_stage, probes, cost_range_ratio, disp_action_spearman, elite_geometry, margin]
   seed: 0

@@ -26,7 +26,7 @@ evaluate:
   seeds: [0, 1, 2]
   budget: 50
   references: [oracle, greedy, random]
-  cem: {samples: 300, iterations: 30, elites: 30, horizon: 5, receding_horizon: 5, var_scale: 1.0}
+  solver: {samples: 300, iterations: 30, elites: 30, horizon: 5, receding_horizon: 5, var_scale: 1.0}
 diagnostics:
   run: [plan_real, cem_stage, cost_range_ratio, disp_action_spearman, probes, margin, elite_geometry]
   seed: 0

@@ -33,6 +33,7 @@ from dalewm.data.episodes import GOAL_OFFSET
 from dalewm.errors import InputError
 from dalewm.planning.actions import FRAMESKIP
 from dalewm.planning.cem import CEMConfig
+from dalewm.planning.solvers import SolverConfig, needs_gradient
 from dalewm.planning.model_spec import ModelInfo, check_spec, model_info
 from dalewm.planning.mpc import BUDGET, EpisodeResult, EpisodeSpec, evaluation_episodes
 from dalewm.planning.references import REFERENCES
@@ -168,11 +169,10 @@ def run_chunks(chunks: list[list[EpisodeSpec]], resolution: int, submit: Callabl
 
 
 def evaluate(model_spec: dict, dataset_path, eval_seeds: Sequence[int] = (0, 1, 2), episodes: int = 50,
-             workers: int = 2, cem: CEMConfig = CEMConfig(), progress: Callable[[int, int], None] | None = None, *,
-             split_seed: int = 0, budget: int = BUDGET, server=None, model_key: str = "model",
-             server_gpus: float = 0.0, server_resources: dict[str, float] | None = None, max_batch: int = 64,
-             max_wait_ms: float = 50.0,
-             chunk_episodes: int | None = None, max_failures: int = 3, name: str | None = None,
+             workers: int = 2, solver: SolverConfig = CEMConfig(), progress: Callable[[int, int], None] | None = None,
+             *, warm_start: bool = False, split_seed: int = 0, budget: int = BUDGET, server=None,
+             model_key: str = "model", server_gpus: float = 0.0, server_resources: dict[str, float] | None = None,
+             max_batch: int = 64, max_wait_ms: float = 50.0, chunk_episodes: int | None = None, max_failures: int = 3, name: str | None = None,
              report: dict | None = None) -> StageResult:
     """Evaluate ``model_spec`` online on ``dataset_path``: ``episodes`` MPC episodes per evaluation seed.
 
@@ -181,12 +181,16 @@ def evaluate(model_spec: dict, dataset_path, eval_seeds: Sequence[int] = (0, 1, 
     total)`` is called as episodes finish. ``max_wait_ms`` (default 50, for a server started here): how
     long a batch waits after its first request for more; long enough to catch the other workers'
     requests of the same lock-step round, short against a plan. ``server_gpus`` and ``server_resources``
-    (custom Ray resources) place a server started here. ``name`` names the actors
-    (``name/server``, ``name/simK.G``).
+    (custom Ray resources) place a server started here. ``warm_start``: every replan starts at the
+    previous plan shifted (``dalewm.planning.mpc``). ``name`` names the actors (``name/server``,
+    ``name/simK.G``).
     ``report`` (a dict) receives run statistics that are not results: wall time, server statistics
     and fault counts. Returns StageResult(stage='evaluate').
     """
     check_spec(model_spec)
+    if needs_gradient(solver) and model_spec.get("kind") == "oracle":
+        raise InputError("solver", solver.kind, "needs a differentiable model; the oracle plans on the simulator "
+                                                "(use cem, icem or mppi)")
     ds, split, seeds, plan = _episode_plan(dataset_path, eval_seeds, episodes, workers, split_seed)
     if server is None:  # refuse an unusable model before any actor starts
         check_compatible(model_info(model_spec), ds, split)
@@ -204,7 +208,7 @@ def evaluate(model_spec: dict, dataset_path, eval_seeds: Sequence[int] = (0, 1, 
         size = chunk_episodes or max(1, min(-(-max_batch // workers), -(-len(specs) // workers)))
 
         def submit(actor, chunk):
-            return actor.run_episodes.remote(ds.task, server, model_key, chunk, cem, info.norm, budget)
+            return actor.run_episodes.remote(ds.task, server, model_key, chunk, solver, info.norm, budget, warm_start)
 
         results = run_chunks(_chunks(specs, size), ds.resolution, submit, workers=workers,
                              max_failures=max_failures, name=name, progress=progress, report=report)
@@ -213,17 +217,19 @@ def evaluate(model_spec: dict, dataset_path, eval_seeds: Sequence[int] = (0, 1, 
         if own_server:
             stop_model_server(server)
     report["wall_s"] = time.perf_counter() - t0
-    return _stage_result(spec_record(model_spec, info), ds, split, seeds, episodes, plan, results, cem, budget)
+    out = _stage_result(spec_record(model_spec, info), ds, split, seeds, episodes, plan, results, solver, budget)
+    out.attrs["warm_start"] = bool(warm_start)
+    return out
 
 
 def evaluate_reference(reference: str, dataset_path, eval_seeds: Sequence[int] = (0, 1, 2), episodes: int = 50,
-                       workers: int = 2, cem: CEMConfig = CEMConfig(),
-                       progress: Callable[[int, int], None] | None = None, *, split_seed: int = 0,
-                       budget: int = BUDGET, oracle_cost: str | None = None, max_failures: int = 3,
+                       workers: int = 2, solver: SolverConfig = CEMConfig(),
+                       progress: Callable[[int, int], None] | None = None, *, warm_start: bool = False,
+                       split_seed: int = 0, budget: int = BUDGET, oracle_cost: str | None = None, max_failures: int = 3,
                        name: str | None = None, report: dict | None = None) -> StageResult:
     """Evaluate the reference ``reference`` (``oracle``, ``greedy`` or ``random``) on the episodes that
     ``evaluate`` gives every model of ``dataset_path``; the same StageResult layout, with
-    ``attrs['reference']`` naming it. ``cem`` and ``oracle_cost`` concern the oracle only."""
+    ``attrs['reference']`` naming it. ``solver`` and ``oracle_cost`` concern the oracle only."""
     if reference not in REFERENCES:
         raise InputError("reference", reference, f"unknown reference; known: {', '.join(REFERENCES)}")
     if reference == "oracle":
@@ -231,8 +237,8 @@ def evaluate_reference(reference: str, dataset_path, eval_seeds: Sequence[int] =
         spec = {"kind": "oracle", "task": ds.task, "dataset": str(Path(ds.path).resolve()), "split_seed": split_seed}
         if oracle_cost is not None:
             spec["cost"] = oracle_cost
-        out = evaluate(spec, dataset_path, eval_seeds, episodes, workers, cem, progress, split_seed=split_seed,
-                       budget=budget, max_failures=max_failures, name=name, report=report)
+        out = evaluate(spec, dataset_path, eval_seeds, episodes, workers, solver, progress, warm_start=warm_start,
+                       split_seed=split_seed, budget=budget, max_failures=max_failures, name=name, report=report)
         out.attrs["reference"] = reference
         return out
     ds, split, seeds, plan = _episode_plan(dataset_path, eval_seeds, episodes, workers, split_seed)
@@ -253,7 +259,7 @@ def evaluate_reference(reference: str, dataset_path, eval_seeds: Sequence[int] =
     return out
 
 
-def _stage_result(model_record, ds, split, seeds, episodes, plan, results, cem, budget) -> StageResult:
+def _stage_result(model_record, ds, split, seeds, episodes, plan, results, solver, budget) -> StageResult:
     shape = (len(seeds), episodes)
     success = np.zeros(shape, dtype=bool)
     steps = np.zeros(shape, dtype=np.int64)
@@ -283,7 +289,7 @@ def _stage_result(model_record, ds, split, seeds, episodes, plan, results, cem, 
         "task": ds.task,
         "dataset": ds.identity(),
         "split": {"seed": split.seed, "val_fraction": split.val_fraction, "val": split.val.tolist()},
-        "cem": cem.to_dict() if cem is not None else None,   # None: a model-free controller plans nothing
+        "solver": solver.to_dict() if solver is not None else None,   # None: a model-free controller plans nothing
         "budget": budget,
         "goal_offset": GOAL_OFFSET,
         "code_version": code_version(),

@@ -38,7 +38,8 @@ import ray
 import torch
 
 from dalewm.observations import Observations
-from dalewm.planning.cem import CEMConfig, check_snapshot_iters
+from dalewm.planning.solver import check_snapshot_rounds
+from dalewm.planning.solvers import SolverConfig, needs_gradient
 from dalewm.planning.model_cost import (
     context_grouped,
     default_requests_per_call,
@@ -100,10 +101,11 @@ class ModelServer:
             raise KeyError(f"model server holds no model {key!r}; it holds {', '.join(self._models)}")
         return self._models[key]
 
-    async def _compute(self, fn):
-        """Run ``fn()`` on the model thread, without autograd."""
+    async def _compute(self, fn, inference: bool = True):
+        """Run ``fn()`` on the model thread, without autograd unless ``inference`` is False (a gradient
+        solver's plan, which sets its own autograd mode)."""
         def run():
-            with torch.inference_mode():
+            with torch.inference_mode(inference):
                 return fn()
 
         return await asyncio.get_running_loop().run_in_executor(self._executor, run)
@@ -155,8 +157,10 @@ class ModelServer:
         """Refuse a bad request here, so that it cannot fail the batch it would have joined."""
         if not isinstance(req, PlanRequest):
             raise TypeError(f"plan takes PlanRequest objects, got {type(req).__name__}")
-        check_snapshot_iters(req.snapshot_iters, req.cem)
+        check_snapshot_rounds(req.snapshot_iters, req.solver.rounds)
         info = self._info[key]
+        if needs_gradient(req.solver) and not getattr(self._models[key], "differentiable", True):
+            raise ValueError(f"model {key!r} is not differentiable: the {req.solver.kind} solver cannot plan with it")
         norm, dec = info.norm, req.normalizer
         if (dec.block_dim != info.block_dim or not np.array_equal(np.asarray(dec.mean, dtype=np.float64),
                                                                  np.asarray(norm.action_mean, dtype=np.float64))
@@ -222,9 +226,9 @@ class ModelServer:
                 batch.append(await asyncio.wait_for(self._queue.get(), remaining))
             except asyncio.TimeoutError:
                 break
-        groups: dict[tuple[str, CEMConfig], list[_Pending]] = {}
+        groups: dict[tuple[str, SolverConfig], list[_Pending]] = {}
         for item in batch:
-            groups.setdefault((item.key, item.request.cem), []).append(item)
+            groups.setdefault((item.key, item.request.solver), []).append(item)
         for (key, _), items in groups.items():
             await self._run_group(key, [it for it in items if not it.future.done()])
 
@@ -236,7 +240,8 @@ class ModelServer:
         try:
             requests = [it.request for it in items]
             per_call = self._per_call[key]
-            results = await self._compute(lambda: plan_requests(model, requests, requests_per_call=per_call))
+            results = await self._compute(lambda: plan_requests(model, requests, requests_per_call=per_call),
+                                          inference=not needs_gradient(requests[0].solver))
         except Exception as exc:  # noqa: BLE001 - handed to every caller of the group
             for it in items:
                 if not it.future.done():

@@ -7,6 +7,7 @@ import os
 from dalewm.errors import InputError
 
 OBJECT_STORE_BYTES = 512 * 1024 * 1024
+STARTS = 3  # tries to start the embedded runtime (Ray gives its raylet a fixed 30 s to register)
 
 
 def init_ray(num_cpus: int | None = None, address: str | None = None, num_gpus: int | None = None):
@@ -34,10 +35,18 @@ def init_ray(num_cpus: int | None = None, address: str | None = None, num_gpus: 
     cpus = num_cpus if num_cpus is not None else os.cpu_count() or 1
     if cpus < 1:
         raise InputError("--num-cpus", str(cpus), "must be at least 1")
-    # address="local": always a new runtime, never a cluster that happens to run on this machine
-    ray.init(address="local", num_cpus=cpus, num_gpus=num_gpus if num_gpus is not None else _local_gpus(),
-             include_dashboard=False, object_store_memory=OBJECT_STORE_BYTES, logging_level="ERROR",
-             log_to_driver=True, configure_logging=True)
+    for attempt in range(STARTS):
+        try:
+            # address="local": always a new runtime, never a cluster that happens to run on this machine
+            ray.init(address="local", num_cpus=cpus, num_gpus=num_gpus if num_gpus is not None else _local_gpus(),
+                     include_dashboard=False, object_store_memory=OBJECT_STORE_BYTES, logging_level="ERROR",
+                     log_to_driver=True, configure_logging=True)
+            return ray
+        except Exception as exc:  # noqa: BLE001 - only Ray's start-up timeout is retried
+            if "timed out during startup" not in str(exc) or attempt == STARTS - 1:
+                raise
+            # Ray waits a fixed 30 s for its raylet to register; on a loaded machine it can take longer
+            ray.shutdown()
     return ray
 
 

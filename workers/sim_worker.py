@@ -22,7 +22,7 @@ import ray
 from dalewm.data.normalization import NormStats
 from dalewm.envs import make, rollout_batch
 from dalewm.planning.actions import task_normalizer
-from dalewm.planning.cem import CEMConfig
+from dalewm.planning.solvers import SolverConfig
 from dalewm.planning.mpc import BUDGET, EpisodeResult, EpisodeSpec, run_episodes
 from dalewm.planning.references import make_controller, run_controller_episodes
 
@@ -45,15 +45,17 @@ class SimWorker:
     def ready(self) -> dict:
         return {"pid": os.getpid(), "resolution": self.resolution, "seed": self.seed}
 
-    def run_episodes(self, task_name: str, server, model_key: str, episodes: list[EpisodeSpec], cem: CEMConfig,
-                     norm: NormStats, budget: int = BUDGET) -> dict[tuple[int, int], EpisodeResult]:
-        """Run ``episodes`` against the model server; results keyed by (eval_seed, episode)."""
+    def run_episodes(self, task_name: str, server, model_key: str, episodes: list[EpisodeSpec],
+                     solver: SolverConfig, norm: NormStats, budget: int = BUDGET,
+                     warm_start: bool = False) -> dict[tuple[int, int], EpisodeResult]:
+        """Run ``episodes`` against the model server, planned by ``solver``; results keyed by (eval_seed, episode)."""
         task = self._task(task_name)
 
         def planner(requests):
             return ray.get(server.plan.remote(model_key, list(requests)))
 
-        results = run_episodes(task, episodes, task_normalizer(task, norm), cem, planner, budget=budget)
+        results = run_episodes(task, episodes, task_normalizer(task, norm), solver, planner, budget=budget,
+                               warm_start=warm_start)
         self.episodes_run += len(results)
         return {r.key: r for r in results}
 

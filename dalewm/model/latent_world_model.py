@@ -3,10 +3,13 @@
 ``context(obs)`` is the latent of the current frame (R, D); ``rollout`` expands it over the S candidates
 of each request and rolls all R x S rows through the predictor at once (in row chunks of at most
 ``max_rows`` to bound memory). Everything runs in eval mode (no dropout, BatchNorm running statistics)
-and without gradients, in float32.
+in float32, without gradients, except that ``rollout`` of candidates that require grad (the gradient
+solver's) is differentiable in the candidates; the weights are frozen either way.
 """
 
 from __future__ import annotations
+
+import contextlib
 
 import numpy as np
 import torch
@@ -18,7 +21,7 @@ from dalewm.observations import Observations
 class LatentWorldModel:
     def __init__(self, model: LeWorldModel, device: torch.device | str = "cpu", *, max_rows: int = 16384,
                  encode_batch: int = 256):
-        self.model = model.to(device).eval()
+        self.model = model.to(device).eval().requires_grad_(False)  # planning never trains the weights
         self.device = torch.device(device)
         self.latent_dim = model.latent_dim
         self.block_dim = model.block_dim
@@ -40,9 +43,14 @@ class LatentWorldModel:
         """Start contexts: the current frame's latent, (R, latent_dim)."""
         return self.encode(obs)
 
-    @torch.no_grad()
     def rollout(self, context: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """Start latents (R, D) and candidates (R, S, H, block_dim) -> predicted latents (R, S, H, D)."""
+        """Start latents (R, D) and candidates (R, S, H, block_dim) -> predicted latents (R, S, H, D);
+        differentiable in ``actions`` when they require grad."""
+        grad = isinstance(actions, torch.Tensor) and actions.requires_grad and torch.is_grad_enabled()
+        with contextlib.nullcontext() if grad else torch.no_grad():
+            return self._rollout(context, actions)
+
+    def _rollout(self, context: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         actions = torch.as_tensor(actions, dtype=torch.float32, device=self.device)
         context = torch.as_tensor(context, dtype=torch.float32, device=self.device)
         if actions.ndim != 4 or actions.shape[-1] != self.block_dim:

@@ -1,7 +1,8 @@
 """Batched cross-entropy method in z-scored action-block space (SPEC section 7, paper appendix A).
 
-The solver sees only ``cost(candidates (R, S, H, block_dim)) -> (R, S)``, so any world model (or any
-cost at all) can be planned with; ``dalewm.planning.model_cost`` builds that cost from a WorldModel.
+One of the solvers of ``dalewm.planning.solvers``, with their conventions (``dalewm.planning.solver``):
+it sees only ``cost(candidates (R, S, H, block_dim)) -> (R, S)``, so any world model (or any cost at
+all) can be planned with; ``dalewm.planning.model_cost`` builds that cost from a WorldModel.
 
 Per request r and iteration: sample S candidates mean_r + std_r * eps (eps ~ N(0, I)), score them,
 keep the E cheapest (the elites) and refit mean_r and std_r to the elites. The proposal starts at
@@ -24,69 +25,33 @@ seed and on the costs of its own candidates, never on which other requests share
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from typing import Literal
 
 import torch
 from pydantic import model_validator
 
-from dalewm.config import Config
+from dalewm.planning.solver import CostFn, PopulationSettings, SolverResult, check_snapshot_rounds, start_mean
 
-CostFn = Callable[[torch.Tensor], torch.Tensor]
-"""cost(candidates (R, S, H, block_dim) float32) -> (R, S) costs; lower is better."""
+__all__ = ["CEMConfig", "CostFn", "cem"]
 
 
-class CEMConfig(Config):
+class CEMConfig(PopulationSettings):
     """Sizes of one CEM plan; the defaults are the paper's online configuration."""
 
-    samples: int = 300
-    """Candidates sampled per request and iteration (N)."""
-    iterations: int = 30
-    """Sample / score / refit rounds (K)."""
-    elites: int = 30
-    """Cheapest candidates kept per iteration to refit the proposal (E)."""
+    kind: Literal["cem"] = "cem"
+    """Which solver this configures."""
     var_scale: float = 1.0
     """Initial proposal standard deviation in z-scored units (stable-worldmodel's ``var_scale``)."""
-    horizon: int = 5
-    """Action blocks per candidate (H); a block is 5 raw actions."""
-    receding_horizon: int = 5
-    """Blocks of the plan executed before replanning (MPC stride; 5 blocks = 25 raw actions)."""
     keep_mean: bool = True
     """Replace the first sample of every iteration by the current mean (stable-worldmodel does)."""
 
     @model_validator(mode="after")
     def _check(self) -> "CEMConfig":
-        for name in ("samples", "iterations", "elites", "horizon", "receding_horizon"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"CEMConfig.{name} must be a positive integer, got {value!r}")
         if self.elites < 2:
             raise ValueError(f"CEMConfig.elites must be at least 2 (std of the elites), got {self.elites}")
-        if self.elites > self.samples:
-            raise ValueError(f"CEMConfig.elites ({self.elites}) exceeds samples ({self.samples})")
-        if self.receding_horizon > self.horizon:
-            raise ValueError(f"CEMConfig.receding_horizon ({self.receding_horizon}) exceeds horizon ({self.horizon})")
         if not float(self.var_scale) > 0 or self.var_scale == float("inf"):
             raise ValueError(f"CEMConfig.var_scale must be a positive finite number, got {self.var_scale!r}")
         return self
-
-
-@dataclass
-class CEMResult:
-    """Outcome of one batched CEM run over R requests (tensors on the solver's device)."""
-
-    plan: torch.Tensor          # (R, H, block_dim) the final mean
-    elites: torch.Tensor        # (R, E, H, block_dim) the last iteration's elites, cheapest first
-    elite_costs: torch.Tensor   # (R, E) their costs
-    snapshots: dict[int, tuple[torch.Tensor, torch.Tensor]] = field(default_factory=dict)
-    """iteration -> (candidates (R, S, H, block_dim), costs (R, S)): the population sampled then."""
-
-
-def check_snapshot_iters(snapshot_iters: Sequence[int], cfg: CEMConfig) -> tuple[int, ...]:
-    iters = tuple(sorted({int(i) for i in snapshot_iters}))
-    bad = [i for i in iters if not 0 <= i < cfg.iterations]
-    if bad:
-        raise ValueError(f"snapshot iterations {bad} outside 0..{cfg.iterations - 1}")
-    return iters
 
 
 def _noise(generators: list[torch.Generator], shape: tuple[int, ...], device: torch.device) -> torch.Tensor:
@@ -96,20 +61,22 @@ def _noise(generators: list[torch.Generator], shape: tuple[int, ...], device: to
 
 def cem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: CEMConfig, *,
         snapshot_iters: Sequence[int] = (), device: torch.device | str = "cpu",
-        project: Callable[[torch.Tensor], torch.Tensor] | None = None) -> CEMResult:
+        project: Callable[[torch.Tensor], torch.Tensor] | None = None,
+        init_mean: torch.Tensor | None = None) -> SolverResult:
     """Minimise ``cost`` for ``len(seeds)`` requests at once; request r samples from ``seeds[r]``.
 
     NaN costs rank last (as +inf). Snapshots hold copies of the population of the asked iterations
     (0-based; the cheapest candidates of the last one are the returned elites). ``project`` maps the
-    candidates (R, S, H, block_dim) onto the executable set before they are scored (module doc).
+    candidates (R, S, H, block_dim) onto the executable set before they are scored (module doc);
+    ``init_mean`` (R, H, block_dim) starts the proposal there instead of at 0 (a warm start).
     """
     if len(seeds) == 0:
         raise ValueError("cem needs at least one request")
     device = torch.device(device)
-    iters = set(check_snapshot_iters(snapshot_iters, cfg))
+    iters = set(check_snapshot_rounds(snapshot_iters, cfg.iterations))
     r, s, e, h = len(seeds), cfg.samples, cfg.elites, cfg.horizon
     generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
-    mean = torch.zeros(r, h, block_dim, dtype=torch.float32, device=device)
+    mean = start_mean(init_mean, (r, h, block_dim), device)
     std = torch.full((r, h, block_dim), float(cfg.var_scale), dtype=torch.float32, device=device)
     snapshots: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
     elites = elite_costs = None
@@ -132,4 +99,4 @@ def cem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: CEMConfig, *,
         std = elites.std(dim=1)
     if project is not None:
         mean = project(mean[:, None])[:, 0]
-    return CEMResult(plan=mean, elites=elites, elite_costs=elite_costs, snapshots=snapshots)
+    return SolverResult(plan=mean, elites=elites, elite_costs=elite_costs, snapshots=snapshots)

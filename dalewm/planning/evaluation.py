@@ -1,7 +1,8 @@
 """EvaluationConfig: one online closed-loop MPC evaluation (SPEC section 7).
 
 Which held-out episodes are played (``episodes`` per evaluation seed, each from its own trajectory:
-``dalewm.data.episodes``), how many raw steps each may take and how every plan is made (``cem``).
+``dalewm.data.episodes``), how many raw steps each may take and how every plan is made (``solver``: CEM, iCEM, MPPI or gradient,
+``dalewm.planning.solvers``).
 A sweep's ``evaluate`` section embeds it, an evaluate job carries it to the workers and
 ``orchestrator evaluate`` generates its flags from it.
 """
@@ -13,10 +14,11 @@ from pydantic import Field, NonNegativeInt, model_validator
 from dalewm.config import Config
 from dalewm.planning.cem import CEMConfig
 from dalewm.planning.mpc import BUDGET
+from dalewm.planning.solvers import SolverConfig
 
 
 class EvaluationConfig(Config):
-    """Online MPC evaluation: episodes, evaluation seeds, step budget and the planner's sizes."""
+    """Online MPC evaluation: episodes, evaluation seeds, step budget and the planner."""
 
     episodes: int = 50
     """episodes per evaluation seed"""
@@ -24,9 +26,11 @@ class EvaluationConfig(Config):
     """evaluation seeds (each selects its own held-out trajectories, disjoint across seeds)"""
     budget: int = BUDGET
     """raw environment steps per episode (the paper's protocol: 50)"""
-    cem: CEMConfig = Field(default_factory=CEMConfig)
-    """the planner: dalewm.planning.cem.CEMConfig (samples, iterations, elites, var_scale, horizon,
-    receding_horizon, keep_mean)"""
+    solver: SolverConfig = Field(default_factory=CEMConfig)
+    """the planner: {kind: cem | icem | mppi | gradient, ...its fields} (dalewm.planning.solvers);
+    the default is the paper's CEM 300 x 30"""
+    warm_start: bool = False
+    """start every replan from the previous plan shifted by the executed blocks (the paper does not)"""
 
     @model_validator(mode="after")
     def _check(self):

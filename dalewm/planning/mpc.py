@@ -11,8 +11,12 @@ some executed raw step; the episode stops there (steps_to_success counts raw ste
 ``run_episodes`` steps many episodes in lock-step: all active episodes send their plan requests in
 one call, then all execute. A model server can only batch requests that are in flight together, so
 this is what lets it merge them. One task instance serves every episode: ``set_state`` is exact.
-The CEM seed of a plan derives from (evaluation seed, episode index, replan index) alone, so an
+The solver seed of a plan derives from (evaluation seed, episode index, replan index) alone, so an
 episode's course does not depend on which worker runs it or with which other episodes.
+
+Warm starts (``warm_start``, off by default: the paper plans every step from scratch): each replan's
+proposal starts at the previous plan shifted by the executed blocks, the blocks beyond it at 0 (the
+prior's mean), for every solver alike.
 """
 
 from __future__ import annotations
@@ -26,8 +30,8 @@ from dalewm.data.dataset import Dataset, Split
 from dalewm.data.episodes import select_start_goals
 from dalewm.data.normalization import ActionNormalizer
 from dalewm.observations import Observations
-from dalewm.planning.cem import CEMConfig
 from dalewm.planning.requests import PlanRequest, PlanResult
+from dalewm.planning.solvers import SolverConfig
 
 BUDGET = 50  # raw steps per evaluation episode
 Planner = Callable[[Sequence[PlanRequest]], Sequence[PlanResult]]
@@ -80,10 +84,19 @@ def plan_seed(eval_seed: int, episode: int, replan: int) -> int:
     return int(seq.generate_state(1, np.uint64)[0] >> np.uint64(1))
 
 
-def run_episodes(task, episodes: Sequence[EpisodeSpec], normalizer: ActionNormalizer, cem: CEMConfig,
+def shifted_plan(plan: np.ndarray, executed: int) -> np.ndarray:
+    """A warm start: ``plan`` (H, block_dim) without its first ``executed`` blocks, zeros after it."""
+    out = np.zeros_like(np.asarray(plan, dtype=np.float32))
+    out[:len(out) - executed] = np.asarray(plan, dtype=np.float32)[executed:]
+    return out
+
+
+def run_episodes(task, episodes: Sequence[EpisodeSpec], normalizer: ActionNormalizer, solver: SolverConfig,
                  planner: Planner, budget: int = BUDGET,
-                 on_done: Callable[[EpisodeResult], None] | None = None) -> list[EpisodeResult]:
-    """Run ``episodes`` in lock-step on ``task`` with plans from ``planner``; results in input order."""
+                 on_done: Callable[[EpisodeResult], None] | None = None, *,
+                 warm_start: bool = False) -> list[EpisodeResult]:
+    """Run ``episodes`` in lock-step on ``task`` with plans from ``planner`` made by ``solver``; results in
+    input order. ``warm_start``: every replan starts from the previous plan, shifted (module doc)."""
     if budget < 1:
         raise ValueError(f"budget must be a positive number of raw steps, got {budget}")
     n = len(episodes)
@@ -93,6 +106,7 @@ def run_episodes(task, episodes: Sequence[EpisodeSpec], normalizer: ActionNormal
     steps = [0] * n
     plans = [0] * n
     solved_at = [-1] * n
+    previous: list[np.ndarray | None] = [None] * n
     results: list[EpisodeResult | None] = [None] * n
 
     def finish(i: int) -> None:
@@ -110,15 +124,19 @@ def run_episodes(task, episodes: Sequence[EpisodeSpec], normalizer: ActionNormal
         for i in active:
             task.set_state(states[i])
             start = Observations(task.render()[None], states[i][None].copy())
-            requests.append(PlanRequest(start=start, goal=goal_obs[i], cem=cem, normalizer=normalizer,
-                                        seed=plan_seed(episodes[i].eval_seed, episodes[i].episode, plans[i])))
+            init = shifted_plan(previous[i], solver.receding_horizon) if previous[i] is not None else None
+            requests.append(PlanRequest(start=start, goal=goal_obs[i], solver=solver, normalizer=normalizer,
+                                        seed=plan_seed(episodes[i].eval_seed, episodes[i].episode, plans[i]),
+                                        init_mean=init))
         answers = planner(requests)
         if len(answers) != len(requests):
             raise RuntimeError(f"planner answered {len(answers)} of {len(requests)} requests")
         still = []
         for i, answer in zip(active, answers):
             plans[i] += 1
-            raw = normalizer.to_raw(np.asarray(answer.plan, dtype=np.float64)[:cem.receding_horizon])
+            if warm_start:
+                previous[i] = np.asarray(answer.plan, dtype=np.float32)
+            raw = normalizer.to_raw(np.asarray(answer.plan, dtype=np.float64)[:solver.receding_horizon])
             task.set_state(states[i])
             for action in raw[:budget - steps[i]]:
                 states[i] = task.step(action)

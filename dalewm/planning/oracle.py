@@ -50,6 +50,7 @@ class OracleWorldModel:
     """The WorldModel protocol backed by the simulator of ``task_name``."""
 
     batch_invariant = True  # every candidate is simulated on its own: batching changes no bit
+    differentiable = False  # a simulator: no gradient solver can plan with it
 
     def __init__(self, task_name: str, resolution: int, norm: NormStats, frameskip: int = FRAMESKIP,
                  cost: str | None = None):

@@ -1,4 +1,4 @@
-"""Plan a batch of requests with one world model: encode, one batched CEM, elite latents.
+"""Plan a batch of requests with one world model: encode, one batched solve, elite latents.
 
 ``plan_requests`` is the one code path behind every plan: the model server calls it on the batches
 it gathers, and ``LocalPlanner`` calls it in-process (tests, the local MPC runner, benchmarks).
@@ -13,7 +13,6 @@ from collections.abc import Sequence
 import torch
 
 from dalewm.observations import Observations
-from dalewm.planning.cem import CEMConfig, cem, check_snapshot_iters
 from dalewm.planning.model_cost import (
     context_grouped,
     default_requests_per_call,
@@ -24,11 +23,13 @@ from dalewm.planning.model_cost import (
 from dalewm.planning.projection import projector
 from dalewm.planning.protocol import WorldModel
 from dalewm.planning.requests import PlanRequest, PlanResult
+from dalewm.planning.solver import check_snapshot_rounds
+from dalewm.planning.solvers import SolverConfig, needs_gradient, solve
 
 
 def plan_requests(model: WorldModel, requests: Sequence[PlanRequest], *,
                   requests_per_call: int | None | str = "auto") -> list[PlanResult]:
-    """Plan all ``requests`` (which must share one CEM configuration) in one batched CEM.
+    """Plan all ``requests`` (which must share one solver configuration) in one batched solve.
 
     ``requests_per_call``: how many requests go through the model per call ("auto": 1 for a learned
     model on a CPU, which makes each plan bit-identical whatever batch it is in; all of them on an
@@ -36,22 +37,30 @@ def plan_requests(model: WorldModel, requests: Sequence[PlanRequest], *,
     """
     if not requests:
         return []
-    cfg: CEMConfig = requests[0].cem
-    if any(req.cem != cfg for req in requests):
-        raise ValueError("plan_requests: requests in one batch must share one CEM configuration")
+    cfg: SolverConfig = requests[0].solver
+    if any(req.solver != cfg for req in requests):
+        raise ValueError("plan_requests: requests in one batch must share one solver configuration")
     bad = [req.normalizer.block_dim for req in requests if req.normalizer.block_dim != model.block_dim]
     if bad:
         raise ValueError(f"plan_requests: a request decodes {bad[0]}-D action blocks, the model takes {model.block_dim}")
     per_call = default_requests_per_call(model) if requests_per_call == "auto" else requests_per_call
-    iters = check_snapshot_iters(sorted({i for req in requests for i in req.snapshot_iters}), cfg)
-    with torch.inference_mode():
+    iters = check_snapshot_rounds(sorted({i for req in requests for i in req.snapshot_iters}), cfg.rounds)
+    init_mean = None
+    if any(req.init_mean is not None for req in requests):
+        init_mean = torch.zeros(len(requests), cfg.horizon, model.block_dim, dtype=torch.float32)
+        for i, req in enumerate(requests):
+            if req.init_mean is not None:
+                init_mean[i] = torch.from_numpy(req.init_mean)
+        init_mean = init_mean.to(model.device)
+    # a gradient solver differentiates the model's cost; the others need no autograd at all
+    with torch.inference_mode(not needs_gradient(cfg)), torch.no_grad():
         starts = Observations.concat([req.start for req in requests])
         goals = Observations.concat([req.goal for req in requests])
         context = context_grouped(model, starts, per_call)
         goal = encode_grouped(model, goals, per_call)
         project = projector([req.normalizer for req in requests], model.device)
-        out = cem(goal_cost(model, context, goal, per_call), [req.seed for req in requests], model.block_dim, cfg,
-                  snapshot_iters=iters, device=model.device, project=project)
+        out = solve(goal_cost(model, context, goal, per_call), [req.seed for req in requests], model.block_dim, cfg,
+                    snapshot_iters=iters, device=model.device, project=project, init_mean=init_mean)
         elite_latents = final_latents(model, context, out.elites, per_call)
         plan = out.plan.cpu().numpy()
         elites = out.elites.cpu().numpy()
@@ -69,11 +78,11 @@ def plan_requests(model: WorldModel, requests: Sequence[PlanRequest], *,
 
 def plan_mixed(model: WorldModel, requests: Sequence[PlanRequest], *,
                requests_per_call: int | None | str = "auto") -> list[PlanResult]:
-    """``plan_requests`` for requests with possibly different CEM configurations (one CEM per config)."""
+    """``plan_requests`` for requests with possibly different solver configurations (one solve per config)."""
     out: list[PlanResult | None] = [None] * len(requests)
-    groups: dict[CEMConfig, list[int]] = {}
+    groups: dict[SolverConfig, list[int]] = {}
     for i, req in enumerate(requests):
-        groups.setdefault(req.cem, []).append(i)
+        groups.setdefault(req.solver, []).append(i)
     for idx in groups.values():
         for i, res in zip(idx, plan_requests(model, [requests[i] for i in idx], requests_per_call=requests_per_call)):
             out[i] = res

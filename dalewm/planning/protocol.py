@@ -1,6 +1,7 @@
 """What the planner and the diagnostics see of a world model: ``encode``, ``context`` and ``rollout``.
 
-Candidates live in z-scored action-block space: a candidate is (H, block_dim) with block_dim =
+A model may also say ``differentiable = False`` (the oracle, a simulator): the gradient solver then
+refuses it. Candidates live in z-scored action-block space: a candidate is (H, block_dim) with block_dim =
 frameskip (5) x raw action dim, z-scored with the training split's action statistics. A learned model
 consumes them directly; the oracle turns them back into raw actions with its ActionNormalizer.
 """

@@ -1,4 +1,4 @@
-"""One plan request (a start, a goal, a seed, a CEM configuration) and its result, as plain data.
+"""One plan request (a start, a goal, a seed, a solver configuration) and its result, as plain data.
 
 They are what simulation workers send to the model server and what the local planner takes, so a
 plan is the same whether it is computed in-process or on the server (``dalewm.planning.planner``).
@@ -16,18 +16,21 @@ import numpy as np
 from dalewm.data.normalization import ActionNormalizer
 from dalewm.observations import Observations
 from dalewm.planning.cem import CEMConfig
+from dalewm.planning.solvers import SolverConfig
 
 
 @dataclass(frozen=True)
 class PlanRequest:
-    """Plan from ``start`` to ``goal`` (one row each) with CEM seeded by ``seed``."""
+    """Plan from ``start`` to ``goal`` (one row each) with the solver ``solver`` seeded by ``seed``."""
 
     start: Observations
     goal: Observations
     seed: int
-    cem: CEMConfig = CEMConfig()
+    solver: SolverConfig = CEMConfig()
     snapshot_iters: tuple[int, ...] = ()
-    """CEM iterations whose whole population (candidates, latent costs) comes back in the result."""
+    """solver rounds whose whole population (candidates, latent costs) comes back in the result"""
+    init_mean: np.ndarray | None = None
+    """(H, block_dim) z-scored: where the solver's proposal starts (a warm start); None: at 0"""
     normalizer: ActionNormalizer = field(kw_only=True)
     """The decoder the plan is executed with (``task_normalizer(task, model norm)``): the action box
     every candidate is projected onto before it is scored."""
@@ -40,15 +43,21 @@ class PlanRequest:
             raise ValueError(f"a plan request needs the ActionNormalizer its plan is executed with, "
                              f"got {type(self.normalizer).__name__}")
         object.__setattr__(self, "snapshot_iters", tuple(int(i) for i in self.snapshot_iters))
+        if self.init_mean is not None:
+            mean = np.asarray(self.init_mean, dtype=np.float32)
+            if mean.shape != (self.solver.horizon, self.normalizer.block_dim):
+                raise ValueError(f"a plan request's init_mean has shape {mean.shape}, expected "
+                                 f"{(self.solver.horizon, self.normalizer.block_dim)}")
+            object.__setattr__(self, "init_mean", mean)
 
 
 @dataclass
 class PlanResult:
-    """The plan (final CEM mean) with the final elites, their latent costs and predicted final latents."""
+    """The plan with the last round's elites, their latent costs and predicted final latents."""
 
     plan: np.ndarray           # (H, block_dim) float32, z-scored action blocks (projected: executable as is)
     elites: np.ndarray         # (E, H, block_dim) float32, cheapest first (projected)
     elite_costs: np.ndarray    # (E,) float64 latent costs of the elites
     elite_latents: np.ndarray  # (E, D) float64 predicted final latents of the elites
     snapshots: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
-    """iteration -> (projected candidates (S, H, block_dim), latent costs (S,)) for the requested iterations."""
+    """round -> (projected candidates (S, H, block_dim), latent costs (S,)) for the requested rounds."""

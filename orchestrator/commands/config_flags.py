@@ -69,6 +69,35 @@ def add_config_flags(parser: argparse.ArgumentParser, config: type, *, skip: tup
         parser.add_argument(*names, required=name in required, **kw)
 
 
+def add_solver_flags(parser, configs: dict[str, type], *, prefix: str) -> None:
+    """``--solver KIND`` and one flag per setting of any of ``configs`` (kind -> config type); a name that
+    several solvers share (``--samples``) is one flag. ``solver_from_flags`` builds the chosen one."""
+    parser.add_argument("--solver", default=next(iter(configs)), metavar="{" + ",".join(configs) + "}",
+                        help=f"the planning solver (default: {next(iter(configs))}); its settings are the flags "
+                             f"below")
+    seen: list[str] = ["kind"]
+    for kind, config in configs.items():
+        group = parser.add_argument_group(f"{kind} settings ({config.__module__}.{config.__name__}; shared "
+                                          f"settings are listed under the first solver that has them)")
+        add_config_flags(group, config, skip=tuple(seen), prefix=prefix)
+        seen += [n for n in config.model_fields if n not in seen]
+
+
+def solver_from_flags(args: argparse.Namespace, configs: dict[str, type], *, prefix: str, **values):
+    """The chosen solver's config (``--solver``) from its flags; a flag of another solver is an InputError."""
+    kind = args.solver
+    if kind not in configs:
+        raise InputError("--solver", kind, f"unknown solver; known: {', '.join(configs)}")
+    config = configs[kind]
+    names = {n for c in configs.values() for n in c.model_fields} - {"kind"}
+    foreign = sorted(n for n in names - set(config.model_fields) if getattr(args, prefix + n, None) is not None)
+    if foreign:
+        raise InputError(flag(foreign[0]), str(getattr(args, prefix + foreign[0])),
+                         f"not a setting of the {kind} solver (settings: "
+                         f"{', '.join(flag(n) for n in config.model_fields if n != 'kind')})")
+    return config_from_flags(args, config, prefix=prefix, **values)
+
+
 def config_from_flags(args: argparse.Namespace, config: type, *, prefix: str = "",
                       rename: dict[str, str] | None = None, **values):
     """``config`` from the flags given (others keep their defaults) and ``values``; a bad value is an

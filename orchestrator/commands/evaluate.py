@@ -24,13 +24,12 @@ _RENAME = {"seeds": "--eval-seeds"}
 
 
 def register(sub) -> None:
-    from dalewm.planning.cem import CEMConfig
     from dalewm.planning.evaluation import EvaluationConfig
-    from orchestrator.commands.config_flags import add_config_flags
+    from orchestrator.commands.config_flags import add_config_flags, add_solver_flags
 
     p = sub.add_parser("evaluate", help="online MPC evaluation of a checkpoint (or a reference)",
                        description="Evaluation flags are the fields of dalewm.planning.evaluation.EvaluationConfig "
-                                   "and of its CEMConfig.")
+                                   "and of the chosen solver's config (dalewm.planning.solvers).")
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--checkpoint", help="a trained model checkpoint")
     which.add_argument("--model", choices=list(REFERENCES),
@@ -41,25 +40,34 @@ def register(sub) -> None:
     p.add_argument("--task", required=True)
     p.add_argument("--dataset", required=True, help="the dataset whose held-out split gives the episodes")
     add_config_flags(p, EvaluationConfig, rename=_RENAME)
-    add_config_flags(p.add_argument_group("planner (dalewm.planning.cem.CEMConfig; elites at most --samples)"),
-                     CEMConfig, prefix="cem_")
+    add_solver_flags(p, _solver_configs(), prefix="solver_")
     p.add_argument("--workers", type=int, default=2, help="simulation workers (default 2)")
     p.add_argument("--split-seed", type=int, default=0, help="seed of the train/val split (default 0)")
     p.add_argument("--format", choices=["table", "json"], default="table")
     p.set_defaults(run=run)
 
 
-def evaluation_config(args):
-    """The EvaluationConfig of the flags; without --elites, the elites are at most --samples."""
-    from dalewm.planning.cem import CEMConfig
-    from dalewm.planning.evaluation import EvaluationConfig
-    from orchestrator.commands.config_flags import config_from_flags
+def _solver_configs() -> dict[str, type]:
+    from dalewm.planning.solvers import SOLVERS
 
+    return {kind: config for kind, (config, _) in SOLVERS.items()}
+
+
+def evaluation_config(args):
+    """The EvaluationConfig of the flags; without --elites, the elites of a solver that has them are at
+    most what --samples allows (iCEM keeps its population at least twice its elites)."""
+    from dalewm.planning.evaluation import EvaluationConfig
+    from orchestrator.commands.config_flags import config_from_flags, solver_from_flags
+
+    configs = _solver_configs()
+    config = configs.get(args.solver)
     clamp = {}
-    if args.cem_elites is None and args.cem_samples is not None:
-        clamp["elites"] = min(CEMConfig.model_fields["elites"].default, args.cem_samples)
-    cem = config_from_flags(args, CEMConfig, prefix="cem_", **clamp)
-    return config_from_flags(args, EvaluationConfig, rename=_RENAME, cem=cem)
+    if config is not None and "elites" in config.model_fields and args.solver_elites is None \
+            and args.solver_samples is not None:
+        most = args.solver_samples // 2 if args.solver == "icem" else args.solver_samples
+        clamp["elites"] = max(2, min(config.model_fields["elites"].default, most))
+    solver = solver_from_flags(args, configs, prefix="solver_", **clamp)
+    return config_from_flags(args, EvaluationConfig, rename=_RENAME, solver=solver)
 
 
 def validate(args):
@@ -67,13 +75,14 @@ def validate(args):
     from dalewm.data.dataset import open_dataset, split_episodes
     from dalewm.envs import TASK_NAMES
     from dalewm.planning.model_spec import model_info
+    from dalewm.planning.solvers import needs_gradient
     from workers.evaluation import check_compatible
 
     if args.task not in TASK_NAMES:
         raise InputError("--task", args.task, f"unknown task; known: {', '.join(TASK_NAMES)}")
     if args.workers < 1:
         raise InputError("--workers", str(args.workers), "must be at least 1")
-    cem = evaluation_config(args)
+    evaluation = evaluation_config(args)
     ds = open_dataset(args.dataset)
     if ds.task != args.task:
         raise InputError("--dataset", args.dataset, f"is a {ds.task} dataset, not {args.task}")
@@ -81,7 +90,7 @@ def validate(args):
         if getattr(args, "oracle_cost", None) is not None:
             raise InputError("--oracle-cost", args.oracle_cost, "applies to --model oracle only")
         _check_episodes(args, ds, split_episodes(ds.num_episodes, seed=args.split_seed))
-        return {"kind": "reference", "name": args.model}, cem
+        return {"kind": "reference", "name": args.model}, evaluation
     if args.checkpoint is not None:
         if not Path(args.checkpoint).is_file():
             raise InputError("--checkpoint", args.checkpoint, "no such file")
@@ -91,6 +100,9 @@ def validate(args):
         spec = {"kind": "oracle", "task": args.task, "dataset": str(Path(args.dataset).resolve()),
                 "split_seed": args.split_seed}
         where = "--model"
+        if needs_gradient(evaluation.solver):
+            raise InputError("--solver", evaluation.solver.kind, "needs a differentiable model; the oracle plans on "
+                                                                 "the simulator (use cem, icem or mppi)")
     if getattr(args, "oracle_cost", None) is not None:
         from dalewm.envs import task_class
         from dalewm.envs.real_costs import real_cost_names
@@ -107,7 +119,7 @@ def validate(args):
     split = split_episodes(ds.num_episodes, seed=args.split_seed)
     check_compatible(info, ds, split, where)
     _check_episodes(args, ds, split)
-    return spec, cem
+    return spec, evaluation
 
 
 def _check_episodes(args, ds, split) -> None:
@@ -130,7 +142,7 @@ def run(args) -> int:
     from workers.runtime import init_ray
 
     spec, evaluation = validate(args)
-    cem, budget, episodes, seeds = evaluation.cem, evaluation.budget, evaluation.episodes, evaluation.seeds
+    solver, budget, episodes, seeds = evaluation.solver, evaluation.budget, evaluation.episodes, evaluation.seeds
     init_ray(num_cpus=args.workers)
     total = episodes * len(seeds)
     with tqdm(total=total, desc=f"evaluate {args.task}", unit="ep", file=sys.stderr) as bar:
@@ -141,8 +153,8 @@ def run(args) -> int:
             result = evaluate_reference(spec["name"], args.dataset, seeds, episodes, args.workers,
                                         progress=progress, split_seed=args.split_seed, budget=budget)
         else:
-            result = evaluate(spec, args.dataset, seeds, episodes, args.workers, cem,
-                              progress=progress, split_seed=args.split_seed, budget=budget,
+            result = evaluate(spec, args.dataset, seeds, episodes, args.workers, solver, progress=progress,
+                              warm_start=evaluation.warm_start, split_seed=args.split_seed, budget=budget,
                               server_gpus=1.0 if torch.cuda.is_available() else 0.0)
     attrs, metric = result.attrs, result.metrics["online_success"]
     per_seed = dict(zip(attrs["eval_seeds"], attrs["online_success_per_seed"]))
@@ -154,7 +166,8 @@ def run(args) -> int:
                           "n": metric.n, "unit": "percent"}))
         return 0
     how = ("model-free reference" if spec["kind"] == "reference"
-           else f"CEM {cem.samples} x {cem.iterations}, top {cem.elites}")
+           else f"{solver.kind} scoring {solver.candidates_per_plan} candidates per plan"
+           + (", warm-started" if evaluation.warm_start else ""))
     print(f"online success of {model} on {args.task} ({episodes} episodes per seed, budget {budget}, "
           f"{how})")
     print(f"{'eval_seed':>9}  {'success %':>9}")

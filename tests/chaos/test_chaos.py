@@ -24,7 +24,7 @@ SWEEP = {
     "variants": {"lewm": {}, "dalewm": {}},
     "train": {"seeds": [0], "epochs": 2, "max_steps_per_epoch": 20, "max_val_steps": 1},
     "evaluate": {"episodes": 2, "seeds": [0, 1], "budget": 30, "references": ["random"],
-                 "cem": {"samples": 16, "iterations": 2, "elites": 4}},
+                 "solver": {"samples": 16, "iterations": 2, "elites": 4}},
     "diagnostics": {"run": ["plan_real"], "plan_real_pairs": 3, "candidates": 8},
     "resources": {"sim_workers": 2, "gpus_per_train": 0, "model_server_gpus": 0, "job_retries": 3},
 }

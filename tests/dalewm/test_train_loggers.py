@@ -66,7 +66,7 @@ def test_losses_csv_has_its_columns_and_a_row_per_epoch_on_disk_at_each_epoch_en
         assert [float(r[name]) for r in by_name] == result.losses[name]
     # Lightning's own files (metrics.csv, hparams.yaml, version folders) do not appear in ``out``
     assert sorted(p.name for p in out.iterdir()) == [
-        "epoch_001.ckpt", "epoch_002.ckpt", "epoch_003.ckpt", "losses.csv", "progress.json", "train_config.json",
+        "epoch_001.ckpt", "epoch_002.ckpt", "epoch_003.ckpt", "losses.csv", "train_config.json",
         "train_result.json"]
 
 

@@ -38,7 +38,7 @@ def test_cube_trains_evaluates_and_is_diagnosed(ray_session, cube_dataset, tmp_p
     spec = {"kind": "checkpoint", "path": str(result.checkpoints[1])}
 
     ev = evaluate(spec, str(ds.path), eval_seeds=(0,), episodes=2, workers=1,
-                  cem=CEMConfig(samples=16, iterations=2, elites=4))
+                  solver=CEMConfig(samples=16, iterations=2, elites=4))
     dims, success = ev.arrays["success"]
     assert dims == ("eval_seed", "episode") and success.shape == (1, 2)
     assert 0.0 <= ev.metrics["online_success"].value <= 100.0

@@ -25,7 +25,7 @@ SWEEP = {
     "dataset": {"episodes": 30, "max_steps": 30},
     "variants": {"lewm": {}, "dalewm": {}},
     "train": {"seeds": [0], "epochs": 1},
-    "evaluate": {"episodes": 2, "seeds": [0], "cem": {"samples": 16, "iterations": 2, "elites": 4}},
+    "evaluate": {"episodes": 2, "seeds": [0], "solver": {"samples": 16, "iterations": 2, "elites": 4}},
     "diagnostics": {"run": ["plan_real"], "plan_real_pairs": 3, "candidates": 8},
     "resources": {"sim_workers": 1, "gpus_per_train": 0, "model_server_gpus": 0},
 }
@@ -36,6 +36,10 @@ class FakeRay:
 
     @staticmethod
     def cluster_resources() -> dict:
+        return {"CPU": 2.0}
+
+    @staticmethod
+    def available_resources() -> dict:  # the fake jobs hold nothing
         return {"CPU": 2.0}
 
 
@@ -67,6 +71,7 @@ def install(set_attr=setattr) -> None:
     from orchestrator import job_kinds
 
     set_attr(workers.runtime, "init_ray", lambda **kwargs: FakeRay())
+    set_attr(workers.runtime, "describe_cluster", lambda address=None: "a fake Ray runtime (no jobs use it)")
     set_attr(job_kinds, "KINDS", {kind: replace(spec, run=fake_run, reusable=lambda job, record: True)
                                   for kind, spec in job_kinds.KINDS.items()})
 

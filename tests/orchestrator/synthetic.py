@@ -22,7 +22,7 @@ SWEEP = {
     "dataset": {"episodes": 80, "max_steps": 40},
     "variants": {"lewm": {}, "dalewm": {"beta": [0.03, 0.3]}},
     "train": {"seeds": [0, 1, 2], "epochs": 2, "checkpoints": "all"},
-    "evaluate": {"episodes": 4, "seeds": [0, 1], "cem": {"samples": 16, "iterations": 2, "elites": 4}},
+    "evaluate": {"episodes": 4, "seeds": [0, 1], "solver": {"samples": 16, "iterations": 2, "elites": 4}},
     "diagnostics": {"run": ["plan_real"], "plan_real_pairs": 5, "candidates": 8},
 }
 PAIRS = np.array([[0, 1, 25], [0, 3, 27], [1, 0, 24], [1, 2, 26], [2, 5, 29]])

@@ -28,6 +28,15 @@ def test_oracle_evaluation_prints_success_per_seed(ray_session, tiny_tworoom, ca
     assert "eval_seed" in table and "mean" in table and "std" in table
 
 
+@pytest.mark.parametrize("solver", [["--solver", "icem", "--samples", "24", "--iterations", "3", "--elites", "4"],
+                                    ["--solver", "mppi", "--samples", "24", "--iterations", "3", "--temperature", "0.5"]])
+def test_the_oracle_plans_with_any_sampling_solver(ray_session, tiny_tworoom, capsys, solver):
+    assert main(["evaluate", "--model", "oracle", "--task", "tworoom", "--dataset", str(tiny_tworoom.path),
+                 "--episodes", "2", "--eval-seeds", "0", "--workers", "1", *solver, "--format", "json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["n"] == 2 and list(out["online_success_per_seed"]) == ["0"]
+
+
 def test_checkpoint_evaluation_runs(ray_session, tiny_tworoom, tmp_path, capsys):
     from dalewm.data.dataset import split_episodes
     from dalewm.model.checkpoint import save_checkpoint
@@ -43,6 +52,11 @@ def test_checkpoint_evaluation_runs(ray_session, tiny_tworoom, tmp_path, capsys)
                  "--episodes", "2", "--eval-seeds", "0", "--workers", "1", *SMALL, "--format", "json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["n"] == 2 and list(out["online_success_per_seed"]) == ["0"]
+    # the gradient solver differentiates the learned model, warm-started from the shifted previous plan
+    assert main(["evaluate", "--checkpoint", str(path), "--task", "tworoom", "--dataset", str(tiny_tworoom.path),
+                 "--episodes", "2", "--eval-seeds", "0", "--workers", "1", "--solver", "gradient", "--restarts", "4",
+                 "--steps", "3", "--warm-start", "--format", "json"]) == 0
+    assert json.loads(capsys.readouterr().out)["n"] == 2
 
 
 @pytest.fixture
@@ -77,6 +91,16 @@ def test_bad_input_is_one_line_and_exit_2(no_ray, tiny_tworoom, tmp_path, capsys
     assert "junk.ckpt" in _bad(capsys, [*base, "--checkpoint", str(tmp_path / "junk.ckpt")])
     assert "must list distinct seeds" in _bad(capsys, [*base, "--model", "oracle", "--eval-seeds", "1", "1"])
     assert "--samples" in _bad(capsys, [*base, "--model", "oracle", "--samples", "0"])
+    assert "unknown solver" in _bad(capsys, [*base, "--model", "oracle", "--solver", "annealing"])
+    assert "temperature must be a positive" in _bad(capsys, [*base, "--model", "oracle", "--solver", "mppi",
+                                                             "--temperature", "0"])
+    assert "lr must be a positive" in _bad(capsys, [*base, "--model", "oracle", "--solver", "gradient", "--lr", "-1"])
+    assert "noise_beta must lie in [0, 4]" in _bad(capsys, [*base, "--model", "oracle", "--solver", "icem",
+                                                            "--noise-beta", "5"])
+    assert "--solver: gradient: needs a differentiable model" in _bad(capsys, [*base, "--model", "oracle",
+                                                                               "--solver", "gradient"])
+    assert "--temperature: 0.5: not a setting of the cem solver" in _bad(capsys, [*base, "--model", "oracle",
+                                                                                  "--temperature", "0.5"])
 
 
 def test_a_checkpoint_for_another_task_is_refused(no_ray, tiny_tworoom, tmp_path, capsys):

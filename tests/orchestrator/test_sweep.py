@@ -20,7 +20,7 @@ BASE = {
     "dataset": {"episodes": 80, "max_steps": 40},
     "variants": {"lewm": {}, "dalewm": {"beta": [0.03, 0.3]}},
     "train": {"seeds": [0, 1], "epochs": 2, "checkpoints": "all"},
-    "evaluate": {"episodes": 2, "seeds": [0], "cem": {"samples": 16, "iterations": 2, "elites": 4}},
+    "evaluate": {"episodes": 2, "seeds": [0], "solver": {"samples": 16, "iterations": 2, "elites": 4}},
     "diagnostics": {"run": ["plan_real"], "plan_real_pairs": 3, "candidates": 8},
 }
 
@@ -61,7 +61,7 @@ def test_beta_sweep_has_the_issue_shape():
     assert len(trains) == (1 + 3) * 3
     assert sorted({j.config.beta for j in trains if j.config.variant == "dalewm"}) == [0.03, 0.1, 0.3]
     ev = graph.of_kind("evaluate")[0].config
-    assert (ev.episodes, ev.seeds, ev.cem.samples) == (50, [0, 1, 2], 300)
+    assert (ev.episodes, ev.seeds, ev.solver.samples) == (50, [0, 1, 2], 300)
     assert graph.of_kind("diagnose")[0].config.run == ["plan_real", "cem_stage"]
 
 
@@ -101,7 +101,7 @@ def test_references_run_once_per_dataset_with_ids_that_ignore_the_variants():
         (t, r) for t in ("pusht", "tworoom") for r in ("oracle", "greedy", "random"))
     for j in refs:
         assert j.deps == (collects[j.config.task],) and j.config.train is None and j.config.epoch is None
-        assert (j.config.cem is not None) == (j.config.reference == "oracle")  # only the oracle plans
+        assert (j.config.solver is not None) == (j.config.reference == "oracle")  # only the oracle plans
         variant_jobs = [v for v in graph.of_kind("evaluate") if not is_reference_job(v)
                         and v.config.task == j.config.task]
         assert (j.config.episodes, j.config.seeds, j.config.budget) == (
@@ -148,7 +148,7 @@ def test_preset_override_replaces_the_preset_and_its_resolution():
     ({"train": {"seeds": [0], "epochs": -1}}, "train.epochs"),
     ({"train": {"seeds": [0], "epochs": 2, "checkpoints": [3]}}, "train.checkpoints"),
     ({"evaluate": {"episodes": -5}}, "evaluate.episodes"),
-    ({"evaluate": {"cem": {"samples": 4, "elites": 8}}}, "evaluate.cem"),
+    ({"evaluate": {"solver": {"samples": 4, "elites": 8}}}, "evaluate.solver"),
     ({"dataset": {"episodes": "many"}}, "dataset.episodes"),
     ({"diagnostics": {"run": ["plan_real", "astrology"]}}, "diagnostics.run[1]"),
     ({"diagnostics": {"run": ["plan_real"], "candidates": 1}}, "diagnostics"),
@@ -194,3 +194,24 @@ def test_a_task_without_implementation_is_refused(monkeypatch):
                         lambda: {"pusht": "has no implementation in this checkout (module x is missing)"})
     err = refused(BASE, "task")
     assert "no implementation" in err.reason
+
+
+def test_a_sweep_chooses_its_solver_and_bad_solver_settings_are_refused():
+    """``evaluate.solver: {kind: ..., ...}`` picks the planner (no kind: the paper's CEM); an unknown
+    solver, a value outside its range and the gradient solver with the oracle reference are refused."""
+    from dalewm.planning.mppi import MPPIConfig
+
+    graph = expand(parse_sweep({**BASE, "evaluate": {"episodes": 2, "seeds": [0], "references": ["greedy"],
+                                                     "solver": {"kind": "mppi", "temperature": 0.5}}}, "t.yaml"))
+    evals = [j for j in graph.of_kind("evaluate") if not j.config.is_reference]
+    assert evals and all(j.config.solver == MPPIConfig(temperature=0.5) for j in evals)
+    (ref,) = [j for j in graph.of_kind("evaluate") if j.config.is_reference]
+    assert ref.config.solver is None and ref.config.warm_start is False  # a controller plans nothing
+    for solver, part in (({"kind": "annealing"}, "evaluate.solver"),
+                         ({"kind": "mppi", "temperature": 0}, "evaluate.solver.mppi"),
+                         ({"kind": "gradient", "lr": -1}, "evaluate.solver.gradient"),
+                         ({"kind": "icem", "noise_beta": 5}, "evaluate.solver.icem"),
+                         ({"kind": "gradient"}, "evaluate")):
+        with pytest.raises(InputError) as info:
+            parse_sweep({**BASE, "evaluate": {"solver": solver}}, "t.yaml")  # references default to all three
+        assert part in info.value.field, info.value

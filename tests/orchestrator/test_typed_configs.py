@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SWEEPS = sorted((ROOT / "sweeps").glob("*.yaml"))
 BASE = {"name": "t", "task": "tworoom", "preset": "tiny", "dataset": {"episodes": 300, "max_steps": 40},
         "variants": {"lewm": {}, "dalewm": {"beta": [0.1, 0.3]}}, "train": {"epochs": 2, "checkpoints": "all"},
-        "evaluate": {"episodes": 2, "seeds": [0, 1], "cem": {"samples": 16, "iterations": 2, "elites": 4}},
+        "evaluate": {"episodes": 2, "seeds": [0, 1], "solver": {"samples": 16, "iterations": 2, "elites": 4}},
         "diagnostics": {"run": ["plan_real"], "plan_real_pairs": 3}}
 
 

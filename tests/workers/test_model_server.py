@@ -32,7 +32,7 @@ def dataset_requests(ds, n: int, cfg: CEMConfig = CFG, seed0: int = 0, snapshot_
         ep = int(split.val[i % len(split.val)])
         s, g = ds.row(ep, i), ds.row(ep, i + 24)
         start, goal = Observations(ds.pixels[[s]], ds.state[[s]]), Observations(ds.pixels[[g]], ds.state[[g]])
-        reqs.append(PlanRequest(start, goal, seed=seed0 + i, cem=cfg, snapshot_iters=snapshot_iters,
+        reqs.append(PlanRequest(start, goal, seed=seed0 + i, solver=cfg, snapshot_iters=snapshot_iters,
                                 normalizer=normalizer))
     return reqs
 

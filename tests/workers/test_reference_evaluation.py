@@ -25,7 +25,7 @@ def test_controllers_give_the_in_process_numbers_on_any_worker_count(ray_session
     for name in ("greedy", "random"):
         one = evaluate_reference(name, tiny_tworoom.path, SEEDS, EPISODES, workers=1)
         two = evaluate_reference(name, tiny_tworoom.path, SEEDS, EPISODES, workers=2)
-        assert one.stage == "evaluate" and one.attrs["reference"] == name and one.attrs["cem"] is None
+        assert one.stage == "evaluate" and one.attrs["reference"] == name and one.attrs["solver"] is None
         assert one.attrs["model"] == {"kind": "reference", "name": name}
         for array in ("success", "steps_to_success", "final_cost", "pairs"):
             assert np.array_equal(one.arrays[array][1], two.arrays[array][1]), (name, array)
@@ -42,10 +42,10 @@ def test_controllers_give_the_in_process_numbers_on_any_worker_count(ray_session
 def test_the_oracle_reference_is_the_oracle_models_evaluation(ray_session, tiny_tworoom):
     from workers.evaluation import evaluate, evaluate_reference
 
-    ref = evaluate_reference("oracle", tiny_tworoom.path, (0,), 2, workers=1, cem=CFG)
+    ref = evaluate_reference("oracle", tiny_tworoom.path, (0,), 2, workers=1, solver=CFG)
     direct = evaluate({"kind": "oracle", "task": "tworoom", "dataset": str(tiny_tworoom.path)}, tiny_tworoom.path,
                       (0,), 2, 1, CFG)
-    assert ref.attrs["reference"] == "oracle" and ref.attrs["cem"] == CFG.to_dict()
+    assert ref.attrs["reference"] == "oracle" and ref.attrs["solver"] == CFG.to_dict()
     for array in ("success", "final_cost", "pairs"):
         assert np.array_equal(ref.arrays[array][1], direct.arrays[array][1])
     greedy = evaluate_reference("greedy", tiny_tworoom.path, (0,), 2, workers=1)

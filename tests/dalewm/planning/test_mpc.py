@@ -94,3 +94,11 @@ def test_success_at_any_step_budget_and_seeds():
     # a budget that is not a multiple of the receding horizon stops on time
     short = run_episodes(task, specs[1:2], normalizer, CEMConfig(), FixedPlanner(right), budget=30)[0]
     assert (short.steps, short.plans) == (30, 2)
+
+
+def test_a_warm_start_is_the_previous_plan_shifted_by_the_executed_blocks():
+    from dalewm.planning.mpc import shifted_plan
+
+    plan = np.arange(5 * 2, dtype=np.float32).reshape(5, 2)
+    assert np.array_equal(shifted_plan(plan, 2), np.concatenate([plan[2:], np.zeros((2, 2), np.float32)]))
+    assert np.array_equal(shifted_plan(plan, 5), np.zeros((5, 2), np.float32))

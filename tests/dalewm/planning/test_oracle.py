@@ -70,7 +70,7 @@ def test_oracle_plans_are_bit_identical_whatever_the_batch(oracle):
     starts = np.array([[40.0, 40.0], [60.0, 180.0], [170.0, 60.0]])
     goals = starts + np.array([[30.0, 20.0], [25.0, -30.0], [-20.0, 35.0]])
     cfg = CEMConfig(samples=32, iterations=4, elites=5, horizon=2, receding_horizon=2)
-    reqs = [PlanRequest(obs_of(task, starts[i:i + 1]), obs_of(task, goals[i:i + 1]), seed=7 + i, cem=cfg,
+    reqs = [PlanRequest(obs_of(task, starts[i:i + 1]), obs_of(task, goals[i:i + 1]), seed=7 + i, solver=cfg,
                         snapshot_iters=(1,), normalizer=oracle.normalizer) for i in range(3)]
     batch = plan_requests(oracle, reqs, requests_per_call=None)  # even with one call for all requests
     for i in range(3):

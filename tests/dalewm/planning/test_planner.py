@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from dalewm.data.normalization import ActionNormalizer
 from dalewm.observations import Observations
 from dalewm.planning.cem import CEMConfig
+from dalewm.planning.gradient import GradientConfig
+from dalewm.planning.icem import ICEMConfig
+from dalewm.planning.mppi import MPPIConfig
 from dalewm.planning.planner import LocalPlanner, plan_mixed, plan_requests
 from dalewm.planning.requests import PlanRequest
 
@@ -24,7 +29,7 @@ def random_obs(rng: np.random.Generator, n: int, res: int = 32) -> Observations:
 def requests(n: int, cfg: CEMConfig = CFG, snapshot_iters=(), seed0: int = 10) -> list[PlanRequest]:
     rng = np.random.default_rng(0)
     starts, goals = random_obs(rng, n), random_obs(rng, n)
-    return [PlanRequest(start=starts.take([i]), goal=goals.take([i]), seed=seed0 + i, cem=cfg,
+    return [PlanRequest(start=starts.take([i]), goal=goals.take([i]), seed=seed0 + i, solver=cfg,
                         snapshot_iters=snapshot_iters, normalizer=NORMALIZER) for i in range(n)]
 
 
@@ -87,7 +92,7 @@ def test_each_request_gets_only_its_own_snapshots(model):
 def test_mixed_configurations_are_planned_separately(model):
     other = CEMConfig(samples=16, iterations=2, elites=3, horizon=2, receding_horizon=1)
     reqs = requests(2) + requests(1, cfg=other, seed0=50)
-    with pytest.raises(ValueError, match="share one CEM configuration"):
+    with pytest.raises(ValueError, match="share one solver configuration"):
         plan_requests(model, reqs)
     planner = LocalPlanner(model)
     res = planner(reqs)
@@ -95,3 +100,32 @@ def test_mixed_configurations_are_planned_separately(model):
     assert np.array_equal(res[2].plan, plan_requests(model, reqs[2:])[0].plan)
     assert planner.batch_sizes == [3]
     assert plan_mixed(model, []) == []
+
+
+@pytest.mark.parametrize("solver", [
+    ICEMConfig(samples=24, iterations=3, elites=4, horizon=3, receding_horizon=2),
+    MPPIConfig(samples=24, iterations=3, elites=4, horizon=3, receding_horizon=2, temperature=0.5),
+    GradientConfig(restarts=4, steps=3, horizon=3, receding_horizon=2),
+], ids=lambda c: c.kind)
+def test_every_solver_plans_a_learned_model_bit_identically_whatever_the_batch(model, solver):
+    """iCEM, MPPI and the gradient solver (through the model's autograd) behind the same planner: a
+    request's plan, elites and snapshots do not depend on its batch; every scored candidate is executable;
+    elites come cheapest first."""
+    reqs = requests(3, cfg=solver, snapshot_iters=(0, 2))
+    batch = plan_requests(model, reqs, requests_per_call=1)
+    alone = plan_requests(model, [reqs[2]], requests_per_call=1)[0]
+    assert np.array_equal(alone.plan, batch[2].plan) and np.array_equal(alone.elite_costs, batch[2].elite_costs)
+    assert np.array_equal(alone.snapshots[2][0], batch[2].snapshots[2][0])
+    raw = NORMALIZER.to_raw(batch[0].snapshots[2][0].astype(np.float64))
+    assert raw.min() >= -1 - 1e-5 and raw.max() <= 1 + 1e-5  # projected onto the action box before scoring
+    assert np.all(np.isfinite(batch[0].elite_costs)) and np.all(np.diff(batch[0].elite_costs) >= 0)
+
+
+def test_a_warm_start_moves_the_proposal(model):
+    """``init_mean`` is where the proposal starts: one CEM round from a far start plans near it."""
+    one_round = CEMConfig(samples=8, iterations=1, elites=2, horizon=3, receding_horizon=2, var_scale=1e-3)
+    far = np.full((3, NORMALIZER.block_dim), 0.8, dtype=np.float32)
+    (req,) = requests(1, cfg=one_round)
+    cold = plan_requests(model, [req], requests_per_call=1)[0]
+    warm = plan_requests(model, [replace(req, init_mean=far)], requests_per_call=1)[0]
+    assert np.abs(cold.plan).max() < 0.05 and np.abs(warm.plan - far).max() < 0.05

@@ -97,7 +97,7 @@ def test_the_model_scores_exactly_the_executed_actions(task):
     start_state = task.reset(0)
     goal_state = task.reset(1)
     obs = [Observations(task.render_state(s)[None], s[None].copy()) for s in (start_state, goal_state)]
-    req = PlanRequest(obs[0], obs[1], seed=3, cem=CFG, snapshot_iters=(0, 1, 2), normalizer=normalizer)
+    req = PlanRequest(obs[0], obs[1], seed=3, solver=CFG, snapshot_iters=(0, 1, 2), normalizer=normalizer)
     res = plan_requests(model, [req], requests_per_call=1)[0]
     local = LocalModel(model, requests_per_call=1)
     span = np.concatenate([normalizer.low, normalizer.high])
@@ -120,9 +120,9 @@ def test_the_model_scores_exactly_the_executed_actions(task):
 def test_a_request_needs_its_action_decoder():
     obs = Observations(np.zeros((1, 8, 8, 3), np.uint8), np.zeros((1, 2)))
     with pytest.raises(TypeError):
-        PlanRequest(obs, obs, seed=0, cem=CFG)                  # the decoder is a required keyword
+        PlanRequest(obs, obs, seed=0, solver=CFG)                  # the decoder is a required keyword
     with pytest.raises(ValueError, match="ActionNormalizer"):
-        PlanRequest(obs, obs, seed=0, cem=CFG, normalizer=None)
+        PlanRequest(obs, obs, seed=0, solver=CFG, normalizer=None)
     with pytest.raises(ValueError, match="different block sizes"):
         projector([ActionNormalizer(np.zeros(2), np.ones(2), -np.ones(2), np.ones(2)),
                    ActionNormalizer(np.zeros(5), np.ones(5), -np.ones(5), np.ones(5))])

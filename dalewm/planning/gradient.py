@@ -1,0 +1,117 @@
+"""Gradient-descent planning in z-scored action-block space: Adam on the actions through a differentiable cost.
+
+A world model is differentiable, so the cost of a candidate can be lowered by following its gradient with
+respect to the actions instead of by sampling (Henaff, Whitney & LeCun 2017, "Model-Based Planning with
+Discrete and Continuous Actions"; the usual gradient-descent baseline of latent world-model planning).
+Each candidate improves at every step instead of being one draw among many, but the descent finds a
+local minimum, so several restarts are optimised in parallel and the cheapest wins.
+
+Per request r: ``restarts`` candidates start at the proposal mean + var_scale * eps (eps ~ N(0, I), the
+first one the mean itself), as CEM's first samples do. Each of ``steps`` rounds scores the candidates
+and, except after the last round, takes one ``torch.optim.Adam`` step on the costs summed over requests
+and restarts (rows are independent, so every candidate gets its own cost's gradient; non-finite costs
+contribute none). With ``project`` the candidates are projected before the first round and after every
+Adam step (projected gradient descent), so every scored candidate is executable. The plan is the restart
+with the lowest cost in the last round, i.e. an actually scored candidate; the elites are all restarts,
+cheapest first (NaN costs rank last). Snapshot i holds the candidates and costs scored in round i, before
+that round's update.
+
+Batch invariance as in ``cem``: request r draws its noise from its own generator seeded with ``seeds[r]``
+(on the CPU, float32) and Adam is elementwise, so a request's plan never depends on its batch.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Literal
+
+import torch
+from pydantic import ConfigDict, model_validator
+
+from dalewm.planning.solver import (CostFn, SolverResult, SolverSettings, cheapest, check_cost_shape,
+                                    check_positive_finite, check_positive_ints, check_snapshot_rounds, gaussian_noise,
+                                    kind_required, start_mean)
+
+
+class GradientConfig(SolverSettings):
+    """Sizes and knobs of one gradient plan."""
+
+    model_config = ConfigDict(json_schema_extra=kind_required)
+
+    kind: Literal["gradient"] = "gradient"
+    """Which solver this configures."""
+    restarts: int = 16
+    """Candidates optimised in parallel per request; the cheapest at the end is the plan."""
+    steps: int = 30
+    """Scoring rounds; an Adam step follows every round but the last (so steps - 1 updates)."""
+    lr: float = 0.1
+    """Adam learning rate (> 0), in z-scored units per step."""
+    var_scale: float = 1.0
+    """Standard deviation of the restarts around the initial mean in z-scored units."""
+
+    @model_validator(mode="after")
+    def _check(self) -> "GradientConfig":
+        check_positive_ints(self, ("restarts", "steps"))
+        check_positive_finite(self, ("lr", "var_scale"))
+        return self
+
+    @property
+    def rounds(self) -> int:
+        return self.steps
+
+    @property
+    def candidates_per_plan(self) -> int:
+        return self.restarts * self.steps
+
+
+def _differentiable_costs(cost: CostFn, candidates: torch.Tensor) -> torch.Tensor:
+    costs = cost(candidates)
+    check_cost_shape(costs, candidates)
+    if not costs.requires_grad:
+        raise TypeError("gradient planner needs a differentiable cost: the costs it returned do not require grad "
+                        "(a simulator oracle, or a cost computed under torch.no_grad or on detached tensors, "
+                        "cannot be planned with gradients; use a sampling solver such as cem)")
+    return costs
+
+
+def gradient(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: GradientConfig, *,
+             snapshot_iters: Sequence[int] = (), device: torch.device | str = "cpu",
+             project: Callable[[torch.Tensor], torch.Tensor] | None = None,
+             init_mean: torch.Tensor | None = None) -> SolverResult:
+    """Minimise a differentiable ``cost`` for ``len(seeds)`` requests at once by Adam from ``cfg.restarts`` starts.
+
+    ``init_mean`` (R, H, block_dim) is the mean the restarts start around (None: zeros). Snapshot rounds
+    are 0..steps-1. TypeError when the cost's output does not require grad.
+    """
+    if len(seeds) == 0:
+        raise ValueError("gradient needs at least one request")
+    device = torch.device(device)
+    iters = set(check_snapshot_rounds(snapshot_iters, cfg.steps))
+    r, h = len(seeds), cfg.horizon
+    generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
+    mean = start_mean(init_mean, (r, h, block_dim), device)
+    start = mean[:, None] + float(cfg.var_scale) * gaussian_noise(generators, cfg.restarts, h, block_dim, device)
+    start[:, 0] = mean
+    if project is not None:
+        start = project(start)
+    candidates = start.detach().requires_grad_(True)
+    optimiser = torch.optim.Adam([candidates], lr=cfg.lr)
+    snapshots: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+    costs = None
+    with torch.enable_grad():
+        for step in range(cfg.steps):
+            if step:
+                optimiser.zero_grad(set_to_none=True)
+                torch.where(torch.isfinite(costs), costs, 0.0).sum().backward()
+                optimiser.step()
+                if project is not None:
+                    with torch.no_grad():
+                        candidates.copy_(project(candidates))
+            costs = _differentiable_costs(cost, candidates)
+            if step in iters:
+                snapshots[step] = (candidates.detach().clone(),
+                                   torch.nan_to_num(costs.detach(), nan=math.inf, posinf=math.inf, neginf=-math.inf))
+    final = torch.nan_to_num(costs.detach(), nan=math.inf, posinf=math.inf, neginf=-math.inf)
+    elites, elite_costs = cheapest(candidates.detach(), final, cfg.restarts)
+    return SolverResult(plan=elites[:, 0], elites=elites, elite_costs=elite_costs, snapshots=snapshots)

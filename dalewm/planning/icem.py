@@ -1,0 +1,144 @@
+"""Improved cross-entropy method (iCEM) in z-scored action-block space.
+
+Pinneri et al. 2020, "Sample-efficient Cross-Entropy Method for Real-time Planning" (CoRL): CEM as
+in ``dalewm.planning.cem`` wastes most of its samples, so iCEM changes it where the samples are lost.
+
+- Coloured noise: white noise explores the horizon with jittery, high-frequency candidates that
+  undo themselves. iCEM draws noise with power ~ 1/f**beta along the horizon (``noise_beta``; 0 is
+  white, larger is smoother), made by shaping white Gaussian noise in the frequency domain (one fixed
+  linear filter along the horizon) and scaled to unit variance per entry, so it drops in where CEM's
+  N(0, I) draws go.
+- Population decay: later iterations sample from an already narrow proposal, so iteration i samples
+  max(2 * elites, int(samples * population_decay**-i)) candidates instead of ``samples``.
+- Keeping elites: a fraction of the previous iteration's elites joins the next population (they are
+  scored again, so ``candidates_per_plan`` counts them). At iteration 0 the same slots hold the
+  caller's ``init_elites`` (last MPC step's elites, already shifted by the caller; MPC shifting is
+  the caller's business) and, where there are fewer of those, more fresh samples: every plan scores
+  the same number of candidates, warm-started or not.
+- Momentum: mean and std move to ``momentum * old + (1 - momentum) * fit(elites)``.
+- Best action: the plan is the cheapest candidate of the last iteration (already scored, and already
+  projected when ``project`` is given), not the never-scored mean. The mean competes as a candidate:
+  the paper adds it at the last iteration only; here (``keep_mean``) it replaces the first sample of
+  every iteration, as in ``cem``, for simplicity.
+
+The conventions are ``cem``'s: candidates (R, S, H, block_dim) float32, NaN costs rank last, every
+candidate is projected before it is scored when ``project`` is given, and request r draws all its
+noise from its own generator seeded with ``seeds[r]`` (on the CPU, float32) with row-wise steps and
+stable sorts, so a request's plan never depends on the other requests of its batch. Since the
+population shrinks, each snapshot holds its iteration's actual population.
+
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Literal
+
+import torch
+from pydantic import ConfigDict, model_validator
+
+from dalewm.planning.solver import (CostFn, PopulationSettings, SolverResult, cheapest, check_positive_finite,
+                                    check_snapshot_rounds, gaussian_noise, kind_required, score, start_mean)
+
+
+class ICEMConfig(PopulationSettings):
+    """Sizes and knobs of one iCEM plan; the defaults follow the paper (and CEMConfig for the sizes)."""
+
+    model_config = ConfigDict(json_schema_extra=kind_required)
+
+    kind: Literal["icem"] = "icem"
+    """Which solver this configures."""
+    samples: int = 300
+    """Fresh candidates sampled per request at iteration 0 (N); later iterations sample fewer."""
+    var_scale: float = 1.0
+    """Initial proposal standard deviation in z-scored units."""
+    noise_beta: float = 2.0
+    """Exponent beta of the noise power spectrum ~ 1/f**beta along the horizon, in [0, 4]; 0 is white noise."""
+    population_decay: float = 1.25
+    """Decay gamma >= 1: iteration i samples max(2 * elites, int(samples * gamma**-i)) fresh candidates."""
+    keep_elites_fraction: float = 0.3
+    """Fraction in [0, 1] of the elites (rounded to a count) carried into the next iteration's population."""
+    momentum: float = 0.1
+    """Momentum alpha in [0, 1): mean = alpha * old mean + (1 - alpha) * elite mean, and the same for std."""
+    keep_mean: bool = True
+    """Replace the first fresh sample of every iteration by the current mean (paper: last iteration only)."""
+
+    @model_validator(mode="after")
+    def _check(self) -> "ICEMConfig":
+        if self.elites < 2:
+            raise ValueError(f"ICEMConfig.elites must be at least 2 (std of the elites), got {self.elites}")
+        if self.samples < 2 * self.elites:
+            raise ValueError(f"ICEMConfig.samples ({self.samples}) must be at least 2 * elites ({2 * self.elites}): "
+                             "the population never decays below 2 * elites")
+        check_positive_finite(self, ("var_scale",))
+        if not 0 <= self.noise_beta <= 4:
+            raise ValueError(f"ICEMConfig.noise_beta must lie in [0, 4], got {self.noise_beta!r}")
+        if not 1 <= self.population_decay < math.inf:
+            raise ValueError(f"ICEMConfig.population_decay must be a finite number >= 1 (a decay, not growth), "
+                             f"got {self.population_decay!r}")
+        if not 0 <= self.keep_elites_fraction <= 1:
+            raise ValueError(f"ICEMConfig.keep_elites_fraction must lie in [0, 1], got {self.keep_elites_fraction!r}")
+        if not 0 <= self.momentum < 1:
+            raise ValueError(f"ICEMConfig.momentum must lie in [0, 1) (1 never moves the proposal), "
+                             f"got {self.momentum!r}")
+        return self
+
+    @property
+    def kept_elites(self) -> int:
+        """Elites carried into the next iteration (and ``init_elites`` used at iteration 0)."""
+        return round(self.keep_elites_fraction * self.elites)
+
+    def population(self, iteration: int) -> int:
+        """Candidates scored per request at ``iteration``: the decayed fresh samples plus the kept elites."""
+        return max(2 * self.elites, int(self.samples * self.population_decay ** -iteration)) + self.kept_elites
+
+    @property
+    def candidates_per_plan(self) -> int:
+        return sum(self.population(i) for i in range(self.iterations))
+
+
+def icem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: ICEMConfig, *,
+         snapshot_iters: Sequence[int] = (), device: torch.device | str = "cpu",
+         project: Callable[[torch.Tensor], torch.Tensor] | None = None,
+         init_mean: torch.Tensor | None = None, init_elites: torch.Tensor | None = None) -> SolverResult:
+    """Minimise ``cost`` for ``len(seeds)`` requests at once with iCEM; request r samples from ``seeds[r]``.
+
+    ``init_mean`` (R, H, block_dim) is the initial proposal mean (None: zeros). ``init_elites`` (R, K, H,
+    block_dim), cheapest first, are elites carried from the previous MPC step and already shifted by the
+    caller; the first ``cfg.kept_elites`` of them join iteration 0's population. The plan is the cheapest
+    candidate of the last iteration; snapshots hold copies of the populations of the asked iterations.
+    """
+    if len(seeds) == 0:
+        raise ValueError("icem needs at least one request")
+    device = torch.device(device)
+    iters = set(check_snapshot_rounds(snapshot_iters, cfg.iterations))
+    r, h = len(seeds), cfg.horizon
+    generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
+    mean = start_mean(init_mean, (r, h, block_dim), device)
+    std = torch.full((r, h, block_dim), float(cfg.var_scale), dtype=torch.float32, device=device)
+    if init_elites is None:
+        carried = torch.zeros(r, 0, h, block_dim, dtype=torch.float32, device=device)
+    elif init_elites.dim() != 4 or (init_elites.shape[0], *init_elites.shape[2:]) != (r, h, block_dim):
+        raise ValueError(f"init_elites has shape {tuple(init_elites.shape)}, expected {(r, 'K', h, block_dim)}")
+    else:
+        carried = init_elites[:, :cfg.kept_elites].detach().to(device=device, dtype=torch.float32)
+    snapshots: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+    elites = elite_costs = None
+    for it in range(cfg.iterations):
+        fresh = cfg.population(it) - carried.shape[1]
+        eps = gaussian_noise(generators, fresh, h, block_dim, device, cfg.noise_beta)
+        candidates = mean[:, None] + std[:, None] * eps
+        if cfg.keep_mean:
+            candidates[:, 0] = mean
+        candidates = torch.cat([candidates, carried], dim=1)
+        if project is not None:
+            candidates = project(candidates)
+        costs = score(cost, candidates)
+        if it in iters:
+            snapshots[it] = (candidates.clone(), costs.clone())
+        elites, elite_costs = cheapest(candidates, costs, cfg.elites)
+        mean = cfg.momentum * mean + (1 - cfg.momentum) * elites.mean(dim=1)
+        std = cfg.momentum * std + (1 - cfg.momentum) * elites.std(dim=1)
+        carried = elites[:, :cfg.kept_elites]
+    return SolverResult(plan=elites[:, 0], elites=elites, elite_costs=elite_costs, snapshots=snapshots)

@@ -1,0 +1,94 @@
+"""Model predictive path integral control (MPPI) in z-scored action-block space.
+
+Williams et al. 2016/2017, "Aggressive Driving with Model Predictive Path Integral Control" (ICRA) and
+"Information Theoretic MPC for Model-Based Reinforcement Learning" (ICRA): instead of refitting the
+proposal to a hard elite set as CEM does, MPPI moves the mean to the average of all samples weighted by
+exp(-cost / temperature), a soft-min that uses every scored candidate and tends to the single cheapest
+sample as the temperature goes to 0 (refused here: the temperature must be positive).
+
+Per request r and iteration: sample S candidates mean_r + noise_sigma * eps (eps ~ N(0, I)), the first
+one the mean itself (``keep_mean``); score them; weights = softmax(-(costs - min cost) / temperature)
+over the samples (subtracting the minimum only keeps the exponentials finite), where non-finite costs
+(NaN, inf) get weight 0 and a request with no finite cost keeps its mean; mean = sum of weights times
+candidates. The std stays ``noise_sigma`` throughout, as in classic MPPI (the sampling noise is the
+control noise, not a fitted quantity). The plan is the final mean. ``elites`` only sizes the returned
+cheapest candidates of the last iteration (diagnostics); it plays no part in the update.
+
+The conventions are ``cem``'s: NaN costs rank last among the returned elites, every candidate is
+projected before it is scored when ``project`` is given (the mean is then a weighted average of
+projected candidates, and the plan is projected), and request r draws its noise from its own generator
+seeded with ``seeds[r]`` (on the CPU, float32) with row-wise steps and stable sorts, so a request's plan
+never depends on the other requests of its batch.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Literal
+
+import torch
+from pydantic import ConfigDict, model_validator
+
+from dalewm.planning.solver import (CostFn, PopulationSettings, SolverResult, cheapest, check_positive_finite,
+                                    check_snapshot_rounds, gaussian_noise, kind_required, score, start_mean)
+
+
+class MPPIConfig(PopulationSettings):
+    """Sizes and knobs of one MPPI plan; the sizes match CEMConfig's for budget-matched comparisons."""
+
+    model_config = ConfigDict(json_schema_extra=kind_required)
+
+    kind: Literal["mppi"] = "mppi"
+    """Which solver this configures."""
+    temperature: float = 1.0
+    """Temperature lambda > 0 of the weights exp(-cost / lambda); smaller is greedier."""
+    noise_sigma: float = 1.0
+    """Standard deviation of the sampling noise in z-scored units (constant over iterations)."""
+    keep_mean: bool = True
+    """Replace the first sample of every iteration by the current mean."""
+
+    @model_validator(mode="after")
+    def _check(self) -> "MPPIConfig":
+        check_positive_finite(self, ("temperature",), " (the weights are exp(-cost / temperature))")
+        check_positive_finite(self, ("noise_sigma",))
+        return self
+
+
+def mppi(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: MPPIConfig, *,
+         snapshot_iters: Sequence[int] = (), device: torch.device | str = "cpu",
+         project: Callable[[torch.Tensor], torch.Tensor] | None = None,
+         init_mean: torch.Tensor | None = None) -> SolverResult:
+    """Minimise ``cost`` for ``len(seeds)`` requests at once with MPPI; request r samples from ``seeds[r]``.
+
+    ``init_mean`` (R, H, block_dim) is the initial mean (None: zeros). The plan is the final weighted mean;
+    elites are the ``cfg.elites`` cheapest candidates of the last iteration; snapshots hold copies of the
+    populations of the asked iterations (0-based).
+    """
+    if len(seeds) == 0:
+        raise ValueError("mppi needs at least one request")
+    device = torch.device(device)
+    iters = set(check_snapshot_rounds(snapshot_iters, cfg.iterations))
+    r, h = len(seeds), cfg.horizon
+    generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
+    mean = start_mean(init_mean, (r, h, block_dim), device)
+    snapshots: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+    candidates = costs = None
+    for it in range(cfg.iterations):
+        candidates = mean[:, None] + cfg.noise_sigma * gaussian_noise(generators, cfg.samples, h, block_dim, device)
+        if cfg.keep_mean:
+            candidates[:, 0] = mean
+        if project is not None:
+            candidates = project(candidates)
+        costs = score(cost, candidates)
+        if it in iters:
+            snapshots[it] = (candidates.clone(), costs.clone())
+        finite = torch.isfinite(costs)
+        least = torch.where(finite, costs, math.inf).amin(dim=1, keepdim=True)
+        weights = torch.softmax(torch.where(finite, -(costs - least) / cfg.temperature, -math.inf), dim=1)
+        weighted = (weights[:, :, None, None] * candidates).sum(dim=1)
+        mean = torch.where(finite.any(dim=1)[:, None, None], weighted, mean)
+    elites, elite_costs = cheapest(candidates, costs, cfg.elites)
+    if project is not None:
+        mean = project(mean[:, None])[:, 0]
+    return SolverResult(plan=mean, elites=elites, elite_costs=elite_costs, snapshots=snapshots)

@@ -1,0 +1,190 @@
+"""What every planning solver shares: the cost it sees, the result it returns, the settings every solver
+has, and the population helpers of the sampling solvers.
+
+A solver (``dalewm.planning.solvers`` lists them) is a function
+``solve(cost, seeds, block_dim, cfg, *, snapshot_iters=(), device, project=None, init_mean=None)
+-> SolverResult``. It sees only ``cost(candidates (R, S, H, block_dim)) -> (R, S)`` (lower is better), so
+any world model, or any cost at all, can be planned with; a gradient solver needs that cost to be
+differentiable. Request r draws all its randomness from its own ``torch.Generator`` seeded with
+``seeds[r]`` (on the CPU, in float32) and every step is row-wise with stable sorts, so a request's plan
+depends only on its seed and its own candidates' costs, never on the batch it shares. ``project`` maps
+candidates onto the executable action box before they are scored; ``init_mean`` (R, H, block_dim) is
+the proposal's starting mean (a warm start; zeros by default). Snapshots hold the population scored in
+the asked rounds (0-based), so the CEM-stage diagnostics work for every sampling solver.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import torch
+from pydantic import model_validator
+
+from dalewm.config import Config
+
+CostFn = Callable[[torch.Tensor], torch.Tensor]
+"""cost(candidates (R, S, H, block_dim) float32) -> (R, S) costs; lower is better."""
+
+
+@dataclass
+class SolverResult:
+    """Outcome of one batched solve over R requests (tensors on the solver's device)."""
+
+    plan: torch.Tensor          # (R, H, block_dim) the plan (projected when the solver projects)
+    elites: torch.Tensor        # (R, E, H, block_dim) the cheapest candidates of the last round, cheapest first
+    elite_costs: torch.Tensor   # (R, E) their costs
+    snapshots: dict[int, tuple[torch.Tensor, torch.Tensor]] = field(default_factory=dict)
+    """round -> (candidates (R, S, H, block_dim), costs (R, S)): the population scored then."""
+
+
+class SolverSettings(Config):
+    """The settings every solver has: the plan's length and the MPC stride."""
+
+    horizon: int = 5
+    """Action blocks per candidate (H); a block is 5 raw actions."""
+    receding_horizon: int = 5
+    """Blocks of the plan executed before replanning (MPC stride; 5 blocks = 25 raw actions)."""
+
+    @model_validator(mode="after")
+    def _check_horizon(self):
+        name = type(self).__name__
+        for key in ("horizon", "receding_horizon"):
+            value = getattr(self, key)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name}.{key} must be a positive integer, got {value!r}")
+        if self.receding_horizon > self.horizon:
+            raise ValueError(f"{name}.receding_horizon ({self.receding_horizon}) exceeds horizon ({self.horizon})")
+        return self
+
+    @property
+    def rounds(self) -> int:
+        """Scoring rounds of one plan (the valid snapshot indices are 0..rounds-1)."""
+        raise NotImplementedError
+
+    @property
+    def candidates_per_plan(self) -> int:
+        """Candidates the cost scores per request in one plan: the budget solvers are matched on."""
+        raise NotImplementedError
+
+
+class PopulationSettings(SolverSettings):
+    """The settings of a sampling solver: a population of candidates scored per round."""
+
+    samples: int = 300
+    """Candidates sampled per request and iteration (N)."""
+    iterations: int = 30
+    """Sample / score / update rounds (K)."""
+    elites: int = 30
+    """Cheapest candidates of an iteration: what refits the proposal (CEM, iCEM) or is returned (E)."""
+
+    @model_validator(mode="after")
+    def _check_population(self):
+        check_positive_ints(self, ("samples", "iterations", "elites"))
+        if self.elites > self.samples:
+            raise ValueError(f"{type(self).__name__}.elites ({self.elites}) exceeds samples ({self.samples})")
+        return self
+
+    @property
+    def rounds(self) -> int:
+        return self.iterations
+
+    @property
+    def candidates_per_plan(self) -> int:
+        return self.samples * self.iterations
+
+
+def kind_required(schema: dict) -> None:
+    """A solver config's JSON Schema names its ``kind`` as required: a mapping without one is a CEM, so
+    editors tell the solvers apart exactly as validation does."""
+    schema.setdefault("required", []).append("kind")
+
+
+def check_positive_ints(cfg: Config, names: Sequence[str]) -> None:
+    """ValueError naming ``<Config>.<field>`` unless each of ``names`` is a positive integer."""
+    for key in names:
+        value = getattr(cfg, key)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{type(cfg).__name__}.{key} must be a positive integer, got {value!r}")
+
+
+def check_positive_finite(cfg: Config, names: Sequence[str], why: str = "") -> None:
+    """ValueError naming ``<Config>.<field>`` unless each of ``names`` is a positive finite number."""
+    for key in names:
+        value = getattr(cfg, key)
+        if not 0 < value < math.inf:
+            raise ValueError(f"{type(cfg).__name__}.{key} must be a positive finite number{why}, got {value!r}")
+
+
+def check_snapshot_rounds(snapshot_iters: Sequence[int], rounds: int) -> tuple[int, ...]:
+    """The asked snapshot rounds, sorted and unique; ValueError for one outside 0..rounds-1."""
+    iters = tuple(sorted({int(i) for i in snapshot_iters}))
+    bad = [i for i in iters if not 0 <= i < rounds]
+    if bad:
+        raise ValueError(f"snapshot iterations {bad} outside 0..{rounds - 1}")
+    return iters
+
+
+def start_mean(init_mean: torch.Tensor | None, shape: tuple[int, int, int], device: torch.device) -> torch.Tensor:
+    """The initial proposal mean (R, H, block_dim) float32: ``init_mean`` (a warm start) or zeros."""
+    if init_mean is None:
+        return torch.zeros(shape, dtype=torch.float32, device=device)
+    if tuple(init_mean.shape) != shape:
+        raise ValueError(f"init_mean has shape {tuple(init_mean.shape)}, expected {shape}")
+    return init_mean.detach().to(device=device, dtype=torch.float32)
+
+
+@functools.lru_cache(maxsize=64)
+def _colouring(horizon: int, beta: float) -> torch.Tensor:
+    """(H, H) float32 filter C: C @ white noise (..., H, D) has power ~ 1/f**beta along H and unit variance.
+
+    The filter scales each frequency bin of the real FFT by f**(-beta / 2) (the DC bin gets the lowest
+    frequency's gain), normalised so each output entry has variance 1; C is that filter applied to the
+    unit impulses (a circulant matrix, so the noise is periodic over the horizon, as with irfft sampling).
+    Cached: callers only read it.
+    """
+    f = torch.fft.rfftfreq(horizon, dtype=torch.float64)
+    f[0] = 1.0 / horizon
+    gain = f ** (-beta / 2)
+    bins = torch.full_like(gain, 2.0)                   # each bin counts twice in the full spectrum ...
+    bins[0] = 1.0                                       # ... but DC
+    if horizon % 2 == 0:
+        bins[-1] = 1.0                                  # ... and Nyquist
+    gain = gain / torch.sqrt((bins * gain ** 2).sum() / horizon)
+    impulses = torch.eye(horizon, dtype=torch.float64)
+    return torch.fft.irfft(torch.fft.rfft(impulses, dim=0) * gain[:, None], n=horizon, dim=0).to(torch.float32)
+
+
+def gaussian_noise(generators: list[torch.Generator], count: int, horizon: int, dim: int, device: torch.device,
+                   beta: float = 0.0) -> torch.Tensor:
+    """(R, count, horizon, dim) unit-variance noise, request r drawn from ``generators[r]`` on the CPU in float32.
+
+    beta 0 (or horizon 1) is white N(0, I), the draws of ``cem``; beta > 0 colours each (candidate, dim)
+    sequence along the horizon to power ~ 1/f**beta.
+    """
+    white = [torch.randn((count, horizon, dim), generator=g, dtype=torch.float32) for g in generators]
+    if beta != 0 and horizon > 1:
+        colouring = _colouring(horizon, beta)
+        white = [colouring @ eps for eps in white]
+    return torch.stack(white).to(device, non_blocking=True)
+
+
+def check_cost_shape(costs: torch.Tensor, candidates: torch.Tensor) -> None:
+    """ValueError unless ``costs`` is (R, S) for ``candidates`` (R, S, H, block_dim)."""
+    if tuple(costs.shape) != tuple(candidates.shape[:2]):
+        raise ValueError(f"cost returned shape {tuple(costs.shape)}, expected {tuple(candidates.shape[:2])}")
+
+
+def score(cost: CostFn, candidates: torch.Tensor) -> torch.Tensor:
+    """The detached costs (R, S) of ``candidates``, NaN replaced by +inf so it ranks last (infinities stay)."""
+    costs = cost(candidates)
+    check_cost_shape(costs, candidates)
+    return torch.nan_to_num(costs.detach(), nan=math.inf, posinf=math.inf, neginf=-math.inf)
+
+
+def cheapest(candidates: torch.Tensor, costs: torch.Tensor, count: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The ``count`` cheapest candidates (R, count, H, block_dim) and their costs, cheapest first (stable sort)."""
+    order = torch.sort(costs, dim=1, stable=True).indices[:, :count]
+    return torch.take_along_dim(candidates, order[:, :, None, None], dim=1), torch.take_along_dim(costs, order, dim=1)
