@@ -22,7 +22,6 @@ Batch invariance as in ``cem``: request r draws its noise from its own generator
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from typing import Literal
 
@@ -31,7 +30,7 @@ from pydantic import ConfigDict, model_validator
 
 from dalewm.planning.solver import (CostFn, SolverResult, SolverSettings, cheapest, check_cost_shape,
                                     check_positive_finite, check_positive_ints, check_snapshot_rounds, gaussian_noise,
-                                    kind_required, start_mean)
+                                    kind_required, ranked, start_mean)
 
 
 class GradientConfig(SolverSettings):
@@ -110,8 +109,7 @@ def gradient(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: GradientCo
                         candidates.copy_(project(candidates))
             costs = _differentiable_costs(cost, candidates)
             if step in iters:
-                snapshots[step] = (candidates.detach().clone(),
-                                   torch.nan_to_num(costs.detach(), nan=math.inf, posinf=math.inf, neginf=-math.inf))
-    final = torch.nan_to_num(costs.detach(), nan=math.inf, posinf=math.inf, neginf=-math.inf)
+                snapshots[step] = (candidates.detach().clone(), ranked(costs))
+    final = ranked(costs)
     elites, elite_costs = cheapest(candidates.detach(), final, cfg.restarts)
     return SolverResult(plan=elites[:, 0], elites=elites, elite_costs=elite_costs, snapshots=snapshots)

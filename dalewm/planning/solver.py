@@ -41,7 +41,9 @@ class SolverResult:
 
 
 class SolverSettings(Config):
-    """The settings every solver has: the plan's length and the MPC stride."""
+    """The settings every solver has: the plan's length and the MPC stride. Each solver's config also
+    defines ``rounds`` (scoring rounds of one plan: the valid snapshot indices are 0..rounds-1) and
+    ``candidates_per_plan`` (candidates scored per request in one plan: the budget solvers are matched on)."""
 
     horizon: int = 5
     """Action blocks per candidate (H); a block is 5 raw actions."""
@@ -58,16 +60,6 @@ class SolverSettings(Config):
         if self.receding_horizon > self.horizon:
             raise ValueError(f"{name}.receding_horizon ({self.receding_horizon}) exceeds horizon ({self.horizon})")
         return self
-
-    @property
-    def rounds(self) -> int:
-        """Scoring rounds of one plan (the valid snapshot indices are 0..rounds-1)."""
-        raise NotImplementedError
-
-    @property
-    def candidates_per_plan(self) -> int:
-        """Candidates the cost scores per request in one plan: the budget solvers are matched on."""
-        raise NotImplementedError
 
 
 class PopulationSettings(SolverSettings):
@@ -181,6 +173,11 @@ def score(cost: CostFn, candidates: torch.Tensor) -> torch.Tensor:
     """The detached costs (R, S) of ``candidates``, NaN replaced by +inf so it ranks last (infinities stay)."""
     costs = cost(candidates)
     check_cost_shape(costs, candidates)
+    return ranked(costs)
+
+
+def ranked(costs: torch.Tensor) -> torch.Tensor:
+    """Detached costs with NaN as +inf, so it ranks last (infinities stay)."""
     return torch.nan_to_num(costs.detach(), nan=math.inf, posinf=math.inf, neginf=-math.inf)
 
 
