@@ -3,7 +3,11 @@
 ``expand`` turns a sweep into jobs: collect -> train -> (evaluate, diagnose) per chosen checkpoint ->
 aggregate, plus one evaluate job per (dataset, reference) for the references of
 ``evaluate.references`` (the oracle and the model-free floors of ``dalewm.planning.references``),
-which need no training.
+which need no training. With a grid of solvers (``evaluate.solver`` a list) a checkpoint has one
+evaluate job per solver that plans it and one diagnose job per such sampling solver (the CEM-stage
+runs; the first also runs the diagnostics that use no solver), and the oracle one per sampling solver.
+A job's configuration holds its one solver, so the ids differ per solver, and a single-solver sweep
+makes exactly the jobs (and ids) it made before grids existed.
 
 Every job carries a typed configuration built from dalewm's own (``CollectConfig``, ``TrainSettings``,
 ``EvaluationConfig`` with its solver's config, ``DiagnosticsConfig``) plus the ids of the jobs it
@@ -24,14 +28,14 @@ from pydantic import Field
 
 from dalewm.config import Config
 from dalewm.data.collect import CollectConfig
-from dalewm.diagnostics.config import DIAGNOSTICS, DiagnosticsConfig
+from dalewm.diagnostics.config import DIAGNOSTICS, SOLVER_DIAGNOSTICS, DiagnosticsConfig
 from dalewm.planning.cem import CEMConfig
 from dalewm.planning.solvers import SolverConfig
 from dalewm.planning.evaluation import EvaluationConfig
 from dalewm.training.config import TrainConfig, TrainSettings
 from orchestrator.store import STORE_FORMAT
 from orchestrator.sweep import (DEFAULT_POLICY, VARIANT_WEIGHTS, WEIGHT_NAMES, Sweep, dataset_value,
-                                preset_resolution, variant_settings)
+                                preset_resolution, unfit, variant_settings)
 
 
 class JobKind(StrEnum):
@@ -180,6 +184,34 @@ def _make(kind: JobKind, config: Config, deps: tuple[str, ...], label: str) -> J
     return Job(kind, config, deps, job_id(kind, config, deps), label)
 
 
+def _value(v) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v).lower() if isinstance(v, bool) else str(v)
+
+
+def solver_labels(configs) -> dict[str, str]:
+    """Short names of solver configurations (mappings, as ``to_dict`` gives them) that tell them apart:
+    canonical JSON of a config -> ``kind``, plus in parentheses ``goal_start`` when it is on and every
+    other field whose value differs among the configs of the same kind (``cem``, ``cem(goal_start)``,
+    ``cem(samples=100,iterations=90)``). A display name and a query coordinate, never parsed back."""
+    unique = {canonical_json(c): c for c in configs}
+    by_kind: dict[str, list[dict]] = {}
+    for c in unique.values():
+        by_kind.setdefault(c["kind"], []).append(c)
+    out = {}
+    for key, c in unique.items():
+        peers = by_kind[c["kind"]]
+        parts = ["goal_start"] if c.get("goal_start") else []
+        parts += [f"{k}={_value(v)}" for k, v in c.items() if k not in ("kind", "goal_start")
+                  and len({canonical_json(p.get(k)) for p in peers}) > 1]
+        out[key] = f"{c['kind']}({','.join(parts)})" if parts else c["kind"]
+    return out
+
+
+def solver_label(config, configs) -> str:
+    """The label of ``config`` among ``configs`` (typed solver configurations; ``solver_labels``)."""
+    return solver_labels([c.to_dict() for c in configs])[canonical_json(config.to_dict())]
+
+
 @dataclass(frozen=True)
 class JobGraph:
     """The jobs of one sweep in dependency order (every job after the jobs it consumes)."""
@@ -243,35 +275,45 @@ def _max_steps(value: int | None, task: str) -> int:
 
 
 def checkpoint_jobs(sweep: Sweep, train: Job) -> list[Job]:
-    """The evaluate and diagnose jobs of every chosen checkpoint of ``train``."""
+    """The evaluate and diagnose jobs of every chosen checkpoint of ``train``: one evaluate job per solver
+    of the grid that plans the arm, one diagnose job per ``Sweep.diagnose_configs`` entry."""
     c: TrainJob = train.config
+    grid = sweep.solvers
+    solvers = [s for s in grid if unfit(s, c.arm.weights) is None]
+    diagnostics = sweep.diagnose_configs(c.arm.weights) if sweep.diagnostics.run else []
+    stage_solvers = [d.cem_stage_solver for d in diagnostics]
     out = []
     for epoch in sweep.train.checkpoint_epochs():
         common = {"task": c.task, "train": train.id, "dataset": c.dataset, "epoch": epoch, "split_seed": c.split_seed}
-        if sweep.evaluate is not None:
-            out.append(_make(JobKind.EVALUATE, EvaluateJob(**sweep.evaluate.evaluation().model_dump(), **common),
-                             (train.id,), f"{train.label} e{epoch} evaluate"))
-        if sweep.diagnostics.run:
-            out.append(_make(JobKind.DIAGNOSE, DiagnoseJob(
-                **common, run=[n for n in DIAGNOSTICS if n in sweep.diagnostics.run],
-                diagnostics=sweep.diagnostics_config()), (train.id,), f"{train.label} e{epoch} diagnose"))
+        for solver in solvers:
+            name = f" {solver_label(solver, grid)}" if len(grid) > 1 else ""
+            out.append(_make(JobKind.EVALUATE, EvaluateJob(**sweep.evaluate.evaluation(solver).model_dump(), **common),
+                             (train.id,), f"{train.label} e{epoch} evaluate{name}"))
+        for i, cfg in enumerate(diagnostics):
+            run = [n for n in DIAGNOSTICS if n in sweep.diagnostics.run and (i == 0 or n in SOLVER_DIAGNOSTICS)]
+            name = f" {solver_label(cfg.cem_stage_solver, stage_solvers)}" if len(diagnostics) > 1 else ""
+            out.append(_make(JobKind.DIAGNOSE, DiagnoseJob(**common, run=run, diagnostics=cfg), (train.id,),
+                             f"{train.label} e{epoch} diagnose{name}"))
     return out
 
 
 def reference_jobs(sweep: Sweep, task: str, collect: Job) -> list[Job]:
     """The evaluate jobs of the sweep's references on ``collect``'s dataset: the variants' episodes
-    (same episodes per seed, seeds and budget); only the oracle plans, so only its job names the solver
-    and the warm start."""
+    (same episodes per seed, seeds and budget); only the oracle plans, so only its jobs name a solver
+    (one per solver of the grid that can plan a simulator) and the warm start."""
     ev = sweep.evaluate
     if ev is None:
         return []
+    grid = ev.solvers
     out = []
     for name in ev.references:
         plans = name == "oracle"
-        config = EvaluateJob(**ev.evaluation().model_dump(exclude={"solver", "warm_start"}), task=task,
-                             dataset=collect.id, reference=name, split_seed=sweep.dataset.split_seed,
-                             solver=ev.solver if plans else None, warm_start=ev.warm_start and plans)
-        out.append(_make(JobKind.EVALUATE, config, (collect.id,), f"{task} {name} (reference) evaluate"))
+        for solver in [s for s in grid if unfit(s, None) is None] if plans else [None]:
+            config = EvaluateJob(**ev.evaluation(grid[0]).model_dump(exclude={"solver", "warm_start"}), task=task,
+                                 dataset=collect.id, reference=name, split_seed=sweep.dataset.split_seed,
+                                 solver=solver, warm_start=ev.warm_start and plans)
+            label = f" {solver_label(solver, grid)}" if plans and len(grid) > 1 else ""
+            out.append(_make(JobKind.EVALUATE, config, (collect.id,), f"{task} {name} (reference) evaluate{label}"))
     return out
 
 

@@ -83,6 +83,7 @@ def run_collect(job: Job, ctx: JobContext, resources: Resources) -> Outcome:
     else:
         collect_dataset(cfg, out, workers=resources.sim_workers, overwrite=True,
                         progress=lambda n: ctx.progress(f"{n}/{cfg.episodes} episodes"))
+    ctx.store.publish_output(out)   # a remote store's dataset is in the bucket before any job opens it
     return Outcome([dataset_stage(out)], {"dataset": str(out)})
 
 
@@ -110,13 +111,15 @@ def run_train(job: Job, ctx: JobContext, resources: Resources) -> Outcome:
             c.train_config(str(dataset), str(out)), board)
         while not ray.wait([ref], timeout=1.0)[0]:
             ctx.progress(_train_progress(latest_progress(board)))
-        result = TrainResult.from_dict(ray.get(ref))
+        raw = ray.get(ref)
+        result = TrainResult.from_dict(raw)
     finally:
         ray.kill(board)
     stage = result.stage
     stage.attrs.setdefault("clips_per_second", result.clips_per_second)
     stage.attrs["checkpoints"] = ctx.store.stored_paths(stage.attrs.get("checkpoints", {}))
-    return Outcome([stage], {"checkpoints": {str(e): str(p) for e, p in sorted(result.checkpoints.items())}},
+    # the checkpoints as the task named them (paths, or URLs for a store in object storage)
+    return Outcome([stage], {"checkpoints": {str(e): raw["checkpoints"][str(e)] for e in sorted(result.checkpoints)}},
                    device=result.resolved.get("device"))
 
 
@@ -172,22 +175,28 @@ def run_aggregate(job: Job, ctx: JobContext, resources: Resources) -> Outcome:
     stage.add_array("metric", ("comparison",), np.asarray([r.metric for r in rows], dtype=str))
     stage.add_array("real_cost", ("comparison",), np.asarray([r.real_cost or "" for r in rows], dtype=str))
     stage.add_array("variant", ("comparison",), np.asarray([r.comparison.variant for r in rows], dtype=str))
+    stage.add_array("solver", ("comparison",), np.asarray([r.solver or "" for r in rows], dtype=str))
     stage.add_array("test", ("comparison",), np.asarray([r.comparison.test for r in rows], dtype=str))
     for field in ("seeds", "n", "excluded", "mean", "baseline_mean", "diff", "ci_low", "ci_high", "p_t", "p_wilcoxon",
                   "p_t_holm", "p_wilcoxon_holm", "unit_p_t", "unit_p_t_holm", "family"):
         stage.add_array(field, ("comparison",), np.asarray([getattr(r.comparison, field) for r in rows], dtype=float))
     report = write_report(ctx.store, ctx.store.report_dir(name), sweeps=[name])
+    ctx.store.publish_output(ctx.store.report_dir(name), last=())
     stage.attrs["seconds"] = time.perf_counter() - t
     return Outcome([stage], {"report": str(report)})
 
 
 def _dataset_present(job: Job, record: dict) -> bool:
-    return Path(record.get("outputs", {}).get("dataset", "")).is_dir()
+    from dalewm.object_storage import exists
+
+    return bool(record.get("outputs", {}).get("dataset")) and exists(record["outputs"]["dataset"])
 
 
 def _checkpoints_present(job: Job, record: dict) -> bool:
     checkpoints = record.get("outputs", {}).get("checkpoints")
-    return bool(checkpoints) and all(Path(p).is_file() for p in checkpoints.values())
+    from dalewm.object_storage import exists
+
+    return bool(checkpoints) and all(exists(p) for p in checkpoints.values())
 
 
 def _always(job: Job, record: dict) -> bool:

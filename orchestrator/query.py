@@ -2,11 +2,16 @@
 and the per-unit samples that the paired statistics compare.
 
 A row carries the job's configuration (sweep, task, variant, alpha, beta, ..., train_seed, epoch,
-solver, eval_seed) and metric, real_cost, value, n; ``solver`` is an online evaluation's planner (cem,
-icem, mppi, gradient) and None for other jobs. ``real_cost`` names the real cost a diagnostic was measured
-against (``paper``, or ``pose`` on PushT: plan_real, cem_stage and margin; stage ``plan_real.pose``);
-it is None for metrics without one. Only the newest definition of each sweep name is read, so results of
-an older configuration never mix into a sweep's rows.
+solver, eval_seed) and metric, real_cost, value, n. ``solver`` names the planner of an online evaluation
+and the CEM-stage solver of cem_stage and elite_geometry (None for every other metric): its kind (cem,
+icem, mppi, gradient), with the settings that tell it apart from the sweep's other solvers of that kind
+and ``goal_start`` when on (``cem(goal_start)``; ``orchestrator.job_graph.solver_labels``). ``real_cost``
+names the real cost a diagnostic was measured against (``paper``, or ``pose`` on PushT: plan_real,
+cem_stage and margin; stage ``plan_real.pose``); it is None for metrics without one. Only the newest
+definition of each sweep name is read, so results of an older configuration never mix into a sweep's rows.
+
+Real cost and solver are coordinates of a unit, never paired across: ``compare`` pairs variants against
+a baseline variant per solver, ``compare_solvers`` solvers against a baseline solver per variant.
 """
 
 from __future__ import annotations
@@ -20,12 +25,15 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, replace
 
 import numpy as np
+from pydantic import ValidationError
 
+from dalewm.diagnostics.config import SOLVER_DIAGNOSTICS, DiagnosticsConfig
+from dalewm.diagnostics.real_cost import diagnostic_of
 from dalewm.errors import InputError
 from orchestrator.stats import (ACROSS_SEEDS, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, Comparison,
                                 PairingError, adjust_family, compare_table, seeds_of, split_key, summarize)
 from orchestrator.store import DONE, ResultStore
-from orchestrator.job_graph import Arm, is_reference_job
+from orchestrator.job_graph import Arm, canonical_json, is_reference_job, solver_labels
 from orchestrator.sweep import WEIGHT_NAMES
 
 COLUMNS = ("sweep", "task", "variant", "arm", "alpha", "beta", "lambda_sig", "reward_weight", "value_weight",
@@ -50,12 +58,50 @@ class Unit:
     train_seed: int | None
     preset: str
     epoch: int | None
-    solver: str | None = None  # the planning solver of an online evaluation (cem, icem, mppi, gradient)
+    solver: str | None = None  # the solver label of an evaluation's planner or a diagnosis's CEM-stage runs
 
     def columns(self) -> dict:
         return {"sweep": self.sweep, "task": self.task, "variant": self.variant, "arm": self.arm,
                 **{k: self.weights.get(k) for k in WEIGHT_NAMES}, "train_seed": self.train_seed,
                 "epoch": self.epoch, "solver": self.solver, "preset": self.preset}
+
+
+def solver_coordinates(jobs: list[dict]) -> dict[str, str]:
+    """job id -> solver label, for a sweep's evaluate jobs that plan and its diagnose jobs that run a
+    solver diagnostic (cem_stage, elite_geometry); each kind's labels tell its own solvers apart."""
+    evaluations = {j["id"]: j["config"]["solver"] for j in jobs
+                   if j["kind"] == "evaluate" and j["config"].get("solver")}
+    diagnoses = {j["id"]: _stage_solver_dict(j["config"]["diagnostics"]) for j in jobs
+                 if j["kind"] == "diagnose" and set(j["config"]["run"]) & set(SOLVER_DIAGNOSTICS)}
+    diagnoses = {job_id: c for job_id, c in diagnoses.items() if c is not None}
+    out = {}
+    for configs in (evaluations, diagnoses):
+        labels = solver_labels(configs.values())
+        out.update({job_id: labels[canonical_json(c)] for job_id, c in configs.items()})
+    return out
+
+
+def _stage_solver_dict(diagnostics: dict) -> dict | None:
+    """The CEM-stage solver of a stored DiagnosticsConfig, as a mapping; None for one this code cannot
+    read (a store written by another version): its rows then carry no solver."""
+    try:
+        return DiagnosticsConfig.model_validate(diagnostics).cem_stage_solver.to_dict()
+    except ValidationError:
+        return None
+
+
+def primary_solver(sweep: dict, coordinates: dict[str, str] | None = None) -> str | None:
+    """The solver a sweep's variant tables use (and its solver table pairs against): the first solver of its
+    grid that plans the baseline variant (its first evaluate job in expansion order), else the first
+    CEM-stage solver of the baseline's diagnoses; None when it planned nothing."""
+    coordinates = solver_coordinates(sweep["jobs"]) if coordinates is None else coordinates
+    variant = {j["id"]: j["config"]["variant"] for j in sweep["jobs"] if j["kind"] == "train"}
+    for kind in ("evaluate", "diagnose"):
+        for job in sweep["jobs"]:
+            if job["kind"] == kind and job["id"] in coordinates and not is_reference_job(job) \
+                    and variant.get(job["config"]["train"]) == sweep.get("baseline", "lewm"):
+                return coordinates[job["id"]]
+    return None
 
 
 def _units(store: ResultStore) -> list[tuple[Unit, dict, dict]]:
@@ -65,13 +111,14 @@ def _units(store: ResultStore) -> list[tuple[Unit, dict, dict]]:
     for sweep in store.sweeps():
         jobs = {j["id"]: j for j in sweep["jobs"]}
         presets = {j["config"]["task"]: j["config"]["preset"] for j in sweep["jobs"] if j["kind"] == "train"}
+        solvers = solver_coordinates(sweep["jobs"])
         for job in sweep["jobs"]:
             if job["kind"] not in ("train", "evaluate", "diagnose"):
                 continue
             rec = records.get(job["id"])
             if rec is None or rec.get("state") != DONE:
                 continue
-            solver = (job["config"].get("solver") or {}).get("kind") if job["kind"] == "evaluate" else None
+            solver = solvers.get(job["id"])
             if is_reference_job(job):
                 name = job["config"]["reference"]
                 out.append((Unit(sweep["name"], job["config"]["task"], name, name, {}, None, None,
@@ -120,6 +167,14 @@ def stage_real_cost(record: dict, stage: str) -> str | None:
     return record.get("real_costs", {}).get(stage)
 
 
+def stage_solver(unit: Unit, job: dict, stage) -> str | None:
+    """The solver a stored stage depends on: an evaluation's planner; for a diagnosis, its CEM-stage solver
+    on the stages of cem_stage and elite_geometry (``stage`` read back) and None on the others."""
+    if job["kind"] != "diagnose":
+        return unit.solver
+    return unit.solver if stage is not None and diagnostic_of(stage)[0] in SOLVER_DIAGNOSTICS else None
+
+
 def load_rows(store: ResultStore) -> list[dict]:
     """Every row of the store (see the module docstring)."""
     rows = []
@@ -127,24 +182,26 @@ def load_rows(store: ResultStore) -> list[dict]:
         for stage_name in rec.get("stages", []):
             metrics = rec["metrics"].get(stage_name, {})
             rc = stage_real_cost(rec, stage_name)
-            stage = store.stage(job["id"], stage_name) if (job["kind"] == "train" or any(
+            stage = store.stage(job["id"], stage_name) if (job["kind"] == "train" or unit.solver is not None
+                                                            and job["kind"] == "diagnose" or any(
                 "per_unit" in m for m in metrics.values())) else None
             if job["kind"] == "train":
                 per_epoch = _per_epoch_rows(unit, job, stage)
                 rows.extend(per_epoch)
                 if per_epoch:
                     continue
+            solver = stage_solver(unit, job, stage)
             for metric, m in metrics.items():
                 per = stage.per_unit(metric) if stage is not None else None
                 if per is not None and per[0] and per[0][0] == "eval_seed":
                     seeds = _eval_seeds(job, stage)
                     for i, s in enumerate(seeds):
                         summ = summarize(per[1][i].ravel())
-                        rows.append({**unit.columns(), "eval_seed": s, "metric": metric, "real_cost": rc,
-                                     "value": _num(summ.mean), "n": summ.n, "undefined": summ.undefined,
-                                     "stage": stage_name, "job": job["id"]})
+                        rows.append({**unit.columns(), "solver": solver, "eval_seed": s, "metric": metric,
+                                     "real_cost": rc, "value": _num(summ.mean), "n": summ.n,
+                                     "undefined": summ.undefined, "stage": stage_name, "job": job["id"]})
                     continue
-                rows.append({**unit.columns(), "eval_seed": None, "metric": metric, "real_cost": rc,
+                rows.append({**unit.columns(), "solver": solver, "eval_seed": None, "metric": metric, "real_cost": rc,
                              "value": m["value"], "n": m["n"], "undefined": None, "stage": stage_name,
                              "job": job["id"]})
     return rows
@@ -247,8 +304,8 @@ def unit_rows(store: ResultStore, metric: str | None = None) -> Iterator[dict]:
             if not wanted:
                 continue
             stage = store.stage(job["id"], stage_name)
-            base = {**unit.columns(), "real_cost": stage_real_cost(rec, stage_name), "stage": stage_name,
-                    "job": job["id"]}
+            base = {**unit.columns(), "solver": stage_solver(unit, job, stage),
+                    "real_cost": stage_real_cost(rec, stage_name), "stage": stage_name, "job": job["id"]}
             for m in wanted:
                 per = stage.per_unit(m)
                 if per is None:
@@ -280,12 +337,13 @@ def unit_samples(store: ResultStore, metric: str | None = None,
 
     A unit key is ``(("train_seed", seed), *row["unit"])``: the training seed is the level above the
     units (the same units are measured under every training seed). A key also carries
-    ``("real_cost", name)`` where the metric has one; ``compare`` splits its tables by it.
+    ``("real_cost", name)`` where the metric has one and ``("solver", label)`` where it depends on a
+    solver; ``compare`` splits its tables by them (``by_real_cost``, ``by_solver``).
     """
     out: dict[tuple, dict[str, dict]] = defaultdict(lambda: defaultdict(dict))
     for row in unit_rows(store, metric) if rows is None else rows:
-        cost_key = [(REAL_COST_KEY, row["real_cost"])] if row["real_cost"] is not None else []  # never paired
-        key = (("train_seed", row["train_seed"]), *row["unit"], *cost_key)
+        coordinates = [(name, row[name]) for name in (REAL_COST_KEY, SOLVER_KEY) if row.get(name) is not None]
+        key = (("train_seed", row["train_seed"]), *row["unit"], *coordinates)  # never paired across coordinates
         out[(row["sweep"], row["task"], row["epoch"], row["metric"])][row["arm"]][key] = row["value"]
     return out
 
@@ -301,6 +359,7 @@ def _start_goal(stage, dims: tuple[str, ...]):
 
 
 REAL_COST_KEY = "real_cost"
+SOLVER_KEY = "solver"
 
 
 def unit_noun(key) -> str:
@@ -308,26 +367,33 @@ def unit_noun(key) -> str:
     _, rest = split_key(key)
     names = set()
     if isinstance(rest, tuple):
-        names = {k[0] for k in rest if isinstance(k, tuple) and k} - {REAL_COST_KEY}
+        names = {k[0] for k in rest if isinstance(k, tuple) and k} - {REAL_COST_KEY, SOLVER_KEY}
     if "eval_seed" in names or "episode" in names:
         return "episodes"
     return "pairs" if names else "training seeds"
 
 
-def by_real_cost(arms: dict[str, dict]) -> dict[str | None, dict[str, dict]]:
-    """real cost -> arm -> units, the ``real_cost`` item taken out of the keys (None: keys without one).
-
-    Paper and pose real costs are separate tests: their units are never paired with each other.
-    """
+def by_coordinate(arms: dict[str, dict], name: str) -> dict[str | None, dict[str, dict]]:
+    """value -> arm -> units, the ``(name, value)`` item taken out of the keys (None: keys without one)."""
     out: dict[str | None, dict[str, dict]] = defaultdict(lambda: defaultdict(dict))
     for arm, units in arms.items():
         for key, value in units.items():
             pairs = isinstance(key, tuple) and all(isinstance(k, tuple) and len(k) == 2 for k in key)
             named = dict(key) if pairs else {}
-            rc = named.get(REAL_COST_KEY)
-            rest = tuple(k for k in key if k[0] != REAL_COST_KEY) if REAL_COST_KEY in named else key
-            out[rc][arm][rest] = value
-    return {rc: dict(arms_) for rc, arms_ in out.items()}
+            rest = tuple(k for k in key if k[0] != name) if name in named else key
+            out[named.get(name)][arm][rest] = value
+    return {v: dict(arms_) for v, arms_ in out.items()}
+
+
+def by_real_cost(arms: dict[str, dict]) -> dict[str | None, dict[str, dict]]:
+    """real cost -> arm -> units (``by_coordinate``). Paper and pose real costs are separate tests: their
+    units are never paired with each other."""
+    return by_coordinate(arms, REAL_COST_KEY)
+
+
+def by_solver(arms: dict[str, dict]) -> dict[str | None, dict[str, dict]]:
+    """solver label -> arm -> units (``by_coordinate``; None: metrics that use no solver)."""
+    return by_coordinate(arms, SOLVER_KEY)
 
 
 def has_training_seed(units: dict) -> bool:
@@ -337,6 +403,10 @@ def has_training_seed(units: dict) -> bool:
 
 @dataclass
 class CompareRow:
+    """One paired test (or why there is none). A variant comparison pairs ``comparison.variant`` (an arm)
+    with the baseline variant under one ``solver``; a solver comparison (``arm`` set) pairs the solver
+    ``comparison.variant`` with the baseline solver for one arm (a variant setting or the oracle)."""
+
     sweep: str
     task: str
     epoch: int | None
@@ -344,13 +414,17 @@ class CompareRow:
     comparison: Comparison | None
     error: str | None = None
     real_cost: str | None = None
+    solver: str | None = None
+    arm: str | None = None
 
     def to_dict(self) -> dict:
         base = {"sweep": self.sweep, "task": self.task, "epoch": self.epoch, "metric": self.metric,
                 "real_cost": self.real_cost}
         if self.comparison is None:
-            return {**base, "variant": None, "error": self.error}
-        return {**base, **self.comparison.to_dict(), "error": None}
+            return {**base, "variant": self.arm, "solver": self.solver, "error": self.error}
+        c = self.comparison.to_dict()
+        names = {"variant": self.arm, "solver": c["variant"]} if self.arm is not None else {"solver": self.solver}
+        return {**base, **c, **names, "error": None}
 
 
 def compare(store: ResultStore, baseline: str, metric: str | None = None,
@@ -364,21 +438,62 @@ def compare(store: ResultStore, baseline: str, metric: str | None = None,
     rows = []
     arm_of = arm_values(store)
     for (sweep, task, epoch, m), all_arms in sorted(unit_samples(store, metric).items(), key=lambda kv: repr(kv[0])):
-        for rc, arms in sorted(by_real_cost(all_arms).items(), key=lambda kv: repr(kv[0])):
-            arms = {a: u for a, u in arms.items() if has_training_seed(u)}
-            if not arms:
-                continue  # only references (no training seed, no epoch): nothing to pair
-            base_arms = [a for a in arms if arm_of[a].variant == baseline]
-            if len(base_arms) != 1:
-                why = "no results" if not base_arms else f"several settings ({', '.join(base_arms)})"
-                rows.append(CompareRow(sweep, task, epoch, m, None, f"baseline {baseline!r}: {why}", rc))
-                continue
-            try:
-                table = compare_table(arms, base_arms[0], units=unit_noun(next(iter(arms[base_arms[0]]))))
-            except PairingError as exc:
-                rows.append(CompareRow(sweep, task, epoch, m, None, f"refused: {exc}", rc))
-                continue
-            rows.extend(CompareRow(sweep, task, epoch, m, c, None, rc) for c in table)
+        for rc, rc_arms in sorted(by_real_cost(all_arms).items(), key=lambda kv: repr(kv[0])):
+            for solver, arms in sorted(by_solver(rc_arms).items(), key=lambda kv: repr(kv[0])):
+                arms = {a: u for a, u in arms.items() if has_training_seed(u)}
+                if not arms:
+                    continue  # only references (no training seed, no epoch): nothing to pair
+                base_arms = [a for a in arms if arm_of[a].variant == baseline]
+                if len(base_arms) != 1:
+                    why = "no results" if not base_arms else f"several settings ({', '.join(base_arms)})"
+                    under = f" under solver {solver}" if solver is not None else ""
+                    rows.append(CompareRow(sweep, task, epoch, m, None, f"baseline {baseline!r}: {why}{under}", rc,
+                                           solver))
+                    continue
+                try:
+                    table = compare_table(arms, base_arms[0], units=unit_noun(next(iter(arms[base_arms[0]]))))
+                except PairingError as exc:
+                    rows.append(CompareRow(sweep, task, epoch, m, None, f"refused: {exc}", rc, solver))
+                    continue
+                rows.extend(CompareRow(sweep, task, epoch, m, c, None, rc, solver) for c in table)
+    return holm_families(rows, family)
+
+
+def compare_solvers(store: ResultStore, baseline_solver: str, metric: str | None = None,
+                    family: tuple[str, ...] = ()) -> list[CompareRow]:
+    """Every solver against ``baseline_solver``, per (sweep, task, epoch, metric, real cost, arm): the
+    units of one checkpoint (training seed and episode, or pair) planned by both solvers; the oracle is
+    paired like an arm (on its episodes, without a training seed).
+
+    Metrics that use no solver (plan_real, probes, ...) and arms planned by the baseline solver alone
+    have nothing to pair; an arm planned without the baseline solver is a row with ``error`` set. Holm
+    as in ``compare``.
+    """
+    rows = []
+    arm_of = arm_values(store)
+    order = lambda arm: (0, arm_of[arm].sort_key(), arm) if arm in arm_of else (1, (), arm)  # noqa: E731
+    for (sweep, task, epoch, m), all_arms in sorted(unit_samples(store, metric).items(), key=lambda kv: repr(kv[0])):
+        for rc, rc_arms in sorted(by_real_cost(all_arms).items(), key=lambda kv: repr(kv[0])):
+            per_arm: dict[str, dict[str, dict]] = defaultdict(dict)
+            for solver, arms in by_solver(rc_arms).items():
+                for arm, units in arms.items():
+                    if solver is not None:
+                        per_arm[arm][solver] = units
+            for arm in sorted(per_arm, key=order):
+                solvers = per_arm[arm]
+                if baseline_solver not in solvers:
+                    rows.append(CompareRow(sweep, task, epoch, m, None, f"baseline solver {baseline_solver!r}: no "
+                                           f"results for {arm}", rc, arm=arm))
+                    continue
+                if len(solvers) < 2:
+                    continue
+                try:
+                    table = compare_table(solvers, baseline_solver,
+                                          units=unit_noun(next(iter(solvers[baseline_solver]))))
+                except PairingError as exc:
+                    rows.append(CompareRow(sweep, task, epoch, m, None, f"refused: {exc}", rc, arm=arm))
+                    continue
+                rows.extend(CompareRow(sweep, task, epoch, m, c, None, rc, arm=arm) for c in table)
     return holm_families(rows, family)
 
 
@@ -402,19 +517,24 @@ def describe_family(rows: list[CompareRow]) -> str:
         return "no tests"
     metrics = sorted({r.metric for r in done})
     epochs = sorted({r.epoch for r in done}, key=lambda e: (e is None, e))
-    variants = sorted({r.comparison.variant for r in done})
-    costs = sorted({r.real_cost for r in done if r.real_cost is not None})
-    parts = [f"{len(metrics)} metric{'s' * (len(metrics) != 1)} ({', '.join(metrics)})",
-             f"{len(epochs)} epoch{'s' * (len(epochs) != 1)} ({', '.join(map(str, epochs))})",
-             f"{len(variants)} variant{'s' * (len(variants) != 1)} ({', '.join(variants)})"]
-    if costs:
+    by_solver_rows = any(r.arm is not None for r in done)
+    variants = sorted({r.arm if by_solver_rows else r.comparison.variant for r in done})
+    solvers = sorted({r.comparison.variant if by_solver_rows else r.solver for r in done} - {None})
+
+    def count(items, noun):
+        return f"{len(items)} {noun}{'s' * (len(items) != 1)} ({', '.join(map(str, items))})"
+
+    parts = [count(metrics, "metric"), count(epochs, "epoch"), count(variants, "variant")]
+    if by_solver_rows or len(solvers) > 1:
+        parts.append(count(solvers, "solver"))
+    if costs := sorted({r.real_cost for r in done if r.real_cost is not None}):
         parts.append(f"real costs ({', '.join(costs)})")
     baselines = sorted({r.comparison.baseline for r in done})
     return f"{len(done)} tests: {' x '.join(parts)} against {', '.join(baselines)}"
 
 
-COMPARE_COLUMNS = ("sweep", "task", "epoch", "metric", "real_cost", "variant", "baseline", "test", "seeds", "n",
-                   "excluded", "mean", "std", "baseline_mean", "baseline_std", "std_over", "diff", "ci_low",
+COMPARE_COLUMNS = ("sweep", "task", "epoch", "metric", "real_cost", "variant", "solver", "baseline", "test", "seeds",
+                   "n", "excluded", "mean", "std", "baseline_mean", "baseline_std", "std_over", "diff", "ci_low",
                    "ci_high", "t", "p_t", "p_wilcoxon", "p_t_holm", "p_wilcoxon_holm", "unit_p_t",
                    "unit_p_wilcoxon", "unit_ci_low", "unit_ci_high", "unit_p_t_holm", "family", "note", "error")
 
@@ -427,8 +547,9 @@ def format_compare(rows: list[CompareRow], fmt: str) -> str:
     """The comparison table; as a table it ends with what the tests, the Holm family and ± are."""
     dicts = [r.to_dict() for r in rows]
     columns = COMPARE_COLUMNS if fmt != "table" else tuple(c for c in COMPARE_COLUMNS if c not in TABLE_LEAVES_OUT)
+    solvers = ("solver",) if any(r.arm is not None for r in rows) else ()
     text = format_rows(dicts, fmt, columns,
-                       keep=("metric", "variant", "test", "seeds", "n", "diff", "ci_low", "ci_high", "p_t",
+                       keep=("metric", "variant", *solvers, "test", "seeds", "n", "diff", "ci_low", "ci_high", "p_t",
                              "p_t_holm", "unit_p_t"))
     if fmt != "table" or not any(r.comparison for r in rows):
         return text

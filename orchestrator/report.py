@@ -6,7 +6,10 @@ Spearman with positive pairs, CEM-stage Spearman (random / mid / elite), weight 
 alpha), probes against online success, and the remaining diagnostics. Cube is left out of the Spearman
 tables (random plans rarely touch the cube, so real costs tie): the Spearman support table shows its
 undefined and low-support pair counts instead, while its success and cost-range ratio are reported.
-Tables use each sweep's last evaluated epoch; the learning-curve figure shows every epoch.
+Tables use each sweep's last evaluated epoch; the learning-curve figure shows every epoch. A sweep with
+a grid of solvers shows every table under its primary solver (the first solver of ``evaluate.solver`` that
+plans the baseline variant) and adds the solver table: online success of every arm and of the oracle under
+each solver, paired against the primary solver on the same episodes and checkpoint (its own Holm family).
 
 Statistics: with two or more training seeds, the p-values and CIs are the across-seed test (per-seed means
 paired by training seed, cluster bootstrap over training seed and trajectory) and ± is the std over
@@ -23,10 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.query import (CompareRow, _units, arm_values, by_real_cost, compare, describe_family,
-                                holm_families, stage_real_cost, unit_noun, unit_samples)
+from orchestrator.query import (CompareRow, _units, arm_values, by_real_cost, by_solver, compare, compare_solvers,
+                                describe_family, holm_families, primary_solver, solver_coordinates, stage_real_cost,
+                                stage_solver, unit_noun, unit_samples)
 from orchestrator.stats import ACROSS_SEEDS, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, per_seed_means, summarize
 from orchestrator.store import ResultStore, now
+from dalewm.envs import TASK_NAMES
 from dalewm.planning.references import REFERENCES, ROLES
 
 SPEARMAN_EXCLUDED = {"cube": "tie-dominated real costs (random plans rarely touch the cube)"}
@@ -34,6 +39,12 @@ SPEARMAN_METRICS = ("plan_real_spearman", "cem_stage_spearman_random", "cem_stag
                     "cem_stage_spearman_elite")
 PROBES_STAGE = "probes"
 HOLM_NOTE = "Holm: across the task's family (Tests and Holm family)."
+
+
+def task_order(task: str) -> tuple:
+    """Sort key of a task: the SPEC's order (pusht, tworoom, reacher, cube), which is the order of the paper's
+    SIGReg and cross-environment tables; a name outside it after them."""
+    return (TASK_NAMES.index(task), task) if task in TASK_NAMES else (len(TASK_NAMES), task)
 
 
 def _f(v, digits: int = 3, signed: bool = False) -> str:
@@ -48,10 +59,17 @@ def _p(v) -> str:
     return f"{v:.3f}" if v >= 0.001 else f"{v:.1e}"
 
 
+def sweep_primary_solver(store: ResultStore, sweep: str) -> str | None:
+    """The solver the report's variant tables of ``sweep`` use (``orchestrator.query.primary_solver``)."""
+    return next((primary_solver(s) for s in store.sweeps() if s["name"] == sweep), None)
+
+
 def shown_comparisons(store: ResultStore, sweep: str, baseline: str) -> list[CompareRow]:
     """The comparisons the report shows for ``sweep``, Holm-adjusted per task across all of them (every
-    metric x epoch x variant); Cube's Spearman tests are left out of the family like its tables."""
-    shown = [r for r in compare(store, baseline) if r.sweep == sweep
+    metric x epoch x variant, under the primary solver); Cube's Spearman tests are left out of the family
+    like its tables."""
+    primary = sweep_primary_solver(store, sweep)
+    shown = [r for r in compare(store, baseline) if r.sweep == sweep and r.solver in (None, primary)
              and not (r.task in SPEARMAN_EXCLUDED and r.metric in SPEARMAN_METRICS)]
     return holm_families(shown, ("sweep", "task"))
 
@@ -85,6 +103,52 @@ class Tables:
             if epoch is not None and (self.last_epoch.get(key) is None or epoch > self.last_epoch[key]):
                 self.last_epoch[key] = epoch
             self.last_epoch.setdefault(key, epoch)
+        self._solver_tables(store, sweeps)
+
+    def _solver_tables(self, store: ResultStore, sweeps: list[str] | None) -> None:
+        """Per sweep: its primary solver, its evaluation solvers in grid order with their budgets, and the
+        solver table's comparisons (online success at the last epoch, the oracle's once), Holm per task."""
+        from pydantic import TypeAdapter, ValidationError
+
+        from dalewm.planning.solvers import SolverConfig
+
+        self.primary: dict[str, str | None] = {}
+        self.solver_list: dict[str, list[str]] = {}
+        self.budget: dict[tuple[str, str], int] = {}   # (sweep, solver) -> candidates scored per plan
+        self.solver_compare: dict[tuple, CompareRow] = {}
+        self.solver_family: dict[tuple, list[CompareRow]] = defaultdict(list)
+        adapter = TypeAdapter(SolverConfig)
+        for record in store.sweeps():
+            name = record["name"]
+            if sweeps is not None and name not in sweeps:
+                continue
+            coordinates = solver_coordinates(record["jobs"])
+            self.primary[name] = primary_solver(record, coordinates)
+            labels = self.solver_list.setdefault(name, [])
+            for job in record["jobs"]:
+                if job["kind"] == "evaluate" and job["id"] in coordinates:
+                    label = coordinates[job["id"]]
+                    if label not in labels:
+                        labels.append(label)
+                        try:
+                            config = adapter.validate_python(job["config"]["solver"])
+                        except ValidationError:  # a store of another version: its budget is not shown
+                            continue
+                        self.budget[(name, label)] = config.candidates_per_plan
+            if len(labels) < 2 or self.primary[name] is None:
+                continue
+            shown = [r for r in compare_solvers(store, self.primary[name], "online_success") if r.sweep == name
+                     and r.epoch == (None if r.arm in REFERENCES else self.last_epoch.get((name, r.task)))]
+            for row in holm_families(shown, ("sweep", "task")):
+                if row.comparison is None:
+                    self.errors.append(row)
+                    continue
+                self.solver_compare[(row.sweep, row.task, row.arm, row.comparison.variant)] = row
+                self.solver_family[(row.sweep, row.task)].append(row)
+
+    def solvers(self, sweep: str) -> list[str]:
+        """The sweep's evaluation solvers (labels) in the order of its grid."""
+        return self.solver_list.get(sweep, [])
 
     def probe_metrics(self) -> tuple[str, ...]:
         return tuple(self.stage_metrics.get(PROBES_STAGE, {}))
@@ -101,7 +165,7 @@ class Tables:
         return (0, value.sort_key(), arm) if value is not None else (1, (), arm)
 
     def tasks(self, sweep: str) -> list[str]:
-        return sorted({k[1] for k in self.samples if k[0] == sweep})
+        return sorted({k[1] for k in self.samples if k[0] == sweep}, key=task_order)
 
     def arms(self, sweep: str, task: str | None = None) -> list[str]:
         """The trained arms (variants and their settings); references are listed by ``references``."""
@@ -114,23 +178,31 @@ class Tables:
         found = {a for k, v in self.samples.items() if k[0] == sweep and (task is None or k[1] == task) for a in v}
         return [r for r in REFERENCES if r in found]
 
-    def units(self, sweep: str, task: str, metric: str, epoch="last", real_cost: str | None = None) -> dict[str, dict]:
-        """arm -> units of one real cost (default: the paper's where a metric has several)."""
+    def units(self, sweep: str, task: str, metric: str, epoch="last", real_cost: str | None = None,
+              solver: str | None = None) -> dict[str, dict]:
+        """arm -> units of one real cost (default: the paper's where a metric has several) and one solver:
+        ``solver``'s alone, or by default the primary solver's (another where the metric has no result under
+        it) together with the arms measured without a solver (references that do not plan, plan_real ...)."""
         e = self.last_epoch.get((sweep, task)) if epoch == "last" else epoch
         key = (sweep, task, e, metric)
         if key not in self._split:
-            self._split[key] = by_real_cost(self.samples.get(key, {}))
+            self._split[key] = {rc: by_solver(arms) for rc, arms in by_real_cost(self.samples.get(key, {})).items()}
         split = self._split[key]
         if real_cost is None:
             real_cost = None if None in split or not split else ("paper" if "paper" in split else sorted(split)[0])
-        return split.get(real_cost, {})
+        per_solver = split.get(real_cost, {})
+        if solver is not None:
+            return per_solver.get(solver, {})
+        named = [s for s in per_solver if s is not None]
+        chosen = self.primary.get(sweep) if self.primary.get(sweep) in per_solver else (named[0] if named else None)
+        return {**per_solver.get(None, {}), **per_solver.get(chosen, {})}
 
     def cell(self, sweep: str, task: str, metric: str, arm: str, epoch="last",
-             real_cost: str | None = None) -> dict | None:
+             real_cost: str | None = None, solver: str | None = None) -> dict | None:
         """mean, std, n, undefined, positive of an arm's metric, and what the std is over (``over``):
         training seeds (std of the per-seed means) with two or more, else the evaluation seeds' success
         rates for online success, else the units (pairs)."""
-        units = self.units(sweep, task, metric, epoch, real_cost).get(arm)
+        units = self.units(sweep, task, metric, epoch, real_cost, solver).get(arm)
         if not units:
             return None
         values = list(units.values())
@@ -184,24 +256,29 @@ class Tables:
 
     def test_note(self, sweep: str, task: str | None = None) -> str:
         """Which test the table's p-values and CIs are, in words (one seed: evaluation variation only)."""
-        rows = [r for (s, t), rs in self.family.items() if s == sweep and (task is None or t == task) for r in rs]
-        tests = {r.comparison.test for r in rows}
-        parts = []
-        if ACROSS_SEEDS in tests:
-            seeds = sorted({r.comparison.seeds for r in rows if r.comparison.test == ACROSS_SEEDS})
-            parts.append(f"p: paired t across {'/'.join(map(str, seeds))} training seeds on per-seed means "
-                         f"(Wilcoxon from {WILCOXON_MIN_SEEDS} seeds), CI: cluster bootstrap over (training seed, "
-                         "trajectory); 'per unit p' pools the units over seeds (secondary)")
-        if PER_UNIT in tests:
-            parts.append(f"{ONE_SEED_NOTE} (p: paired t over the units, CI: paired bootstrap)")
-        if not parts:
-            return ""
-        return "; ".join(parts) + "."
+        return _test_sentence([r for (s, t), rs in self.family.items() if s == sweep and (task is None or t == task)
+                               for r in rs])
 
     def notes(self, sweep: str, tasks: list[str], metrics) -> str:
         """The ± and test sentences every table with p-values carries."""
         return " ".join(x for x in (self.std_note(sweep, tasks, metrics), self.test_note(sweep),
                                     HOLM_NOTE if self.test_note(sweep) else "") if x)
+
+
+def _test_sentence(rows: list[CompareRow]) -> str:
+    """Which test the rows' p-values and CIs are, in words (one seed: evaluation variation only)."""
+    tests = {r.comparison.test for r in rows}
+    parts = []
+    if ACROSS_SEEDS in tests:
+        seeds = sorted({r.comparison.seeds for r in rows if r.comparison.test == ACROSS_SEEDS})
+        parts.append(f"p: paired t across {'/'.join(map(str, seeds))} training seeds on per-seed means "
+                     f"(Wilcoxon from {WILCOXON_MIN_SEEDS} seeds), CI: cluster bootstrap over (training seed, "
+                     "trajectory); 'per unit p' pools the units over seeds (secondary)")
+    if PER_UNIT in tests:
+        parts.append(f"{ONE_SEED_NOTE} (p: paired t over the units, CI: paired bootstrap)")
+    if not parts:
+        return ""
+    return "; ".join(parts) + "."
 
 
 def _table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -235,7 +312,7 @@ def _vs(cmp) -> str:
 
 def _family_section(t: Tables, sweep: str, baseline: str) -> list[str]:
     """The Holm family of each task: how many tests and which; what the primary test is."""
-    tasks = sorted({task for s, task in t.family if s == sweep})
+    tasks = sorted({task for s, task in t.family if s == sweep}, key=task_order)
     if not tasks:
         return []
     lines = ["### Tests and Holm family", "",
@@ -245,6 +322,10 @@ def _family_section(t: Tables, sweep: str, baseline: str) -> list[str]:
              "metrics left out of the Spearman tables are left out of it too):", ""]
     for task in tasks:
         lines.append(f"- {task}: {describe_family(t.family[(sweep, task)])}. {t.test_note(sweep, task)}")
+    if len(t.solvers(sweep)) > 1:
+        lines += ["", f"With several solvers these tests, and every table but the solver table, are under "
+                      f"`{t.primary.get(sweep)}` (the first solver of the grid that plans {baseline}); the solver "
+                      "table pairs the solvers in its own family."]
     return lines + [""]
 
 
@@ -288,6 +369,63 @@ def _success_section(t: Tables, sweep: str, baseline: str) -> list[str]:
               for task in tasks for arm in t.arms(sweep, task) if t.comparison(sweep, task, "online_success", arm)]
     lines += _table(["variant", "task", f"Δ vs {baseline} (pp) [95% CI], primary p"], paired)
     return lines
+
+
+def _solver_section(t: Tables, sweep: str) -> list[str]:
+    """Online success per solver of every arm that plans (the variants and the oracle), each solver paired
+    against the primary solver on the same episodes and checkpoint; only for a sweep with several solvers."""
+    solvers, base = t.solvers(sweep), t.primary.get(sweep)
+    if len(solvers) < 2 or base is None:
+        return []
+    rows, paired = [], []
+    for task in t.tasks(sweep):
+        arms = [(a, "last", a) for a in t.arms(sweep, task)]
+        arms += [(r, None, _reference_label(r)) for r in t.references(sweep, task)]
+        for arm, epoch, label in arms:
+            cells = [t.cell(sweep, task, "online_success", arm, epoch, solver=s) for s in solvers]
+            if not any(cells):
+                continue  # a reference that does not plan
+            rows.append([task, label, *(f"{_mean_std(c, 1)} (n={c['n']})" if c else "-" for c in cells)])
+            for s in solvers:
+                row = t.solver_compare.get((sweep, task, arm, s))
+                if row is not None:
+                    paired.append([task, label, s, _vs(row.comparison)])
+    if not rows:
+        return []
+    family = {task: rs for (s, task), rs in t.solver_family.items() if s == sweep}
+    budgets = ", ".join(f"{s} {t.budget[(sweep, s)]:,}" for s in solvers if (sweep, s) in t.budget)
+    note = (f"Every checkpoint and the oracle planned by each solver of the sweep on the same episodes; candidates "
+            f"scored per plan: {budgets}. Paired against `{base}` on the same episodes and checkpoint. "
+            + " ".join(x for x in (t.std_note(sweep, t.tasks(sweep), ["online_success"]),
+                                   _test_sentence([r for rs in family.values() for r in rs])) if x)
+            + (" Holm: across this table's tests of each task ("
+               + ", ".join(f"{task}: {len(rs)}" for task, rs in sorted(family.items())) + ")." if family else ""))
+    return (["### Online success per solver (%)", "", note, ""]
+            + _table(["task", "variant", *solvers], rows)
+            + _table(["task", "variant", "solver", f"Δ vs {base} (pp) [95% CI], primary p"], paired)
+            + _solver_stage_table(t, sweep, solvers))
+
+
+def _solver_stage_table(t: Tables, sweep: str, solvers: list[str]) -> list[str]:
+    """CEM-stage Spearman means (random / mid / elite) of every arm under each sampling solver it was
+    diagnosed with: how well the latent cost ranks each solver's own populations."""
+    stages = SPEARMAN_METRICS[1:]
+    tasks = [task for task in t.tasks(sweep) if task not in SPEARMAN_EXCLUDED]
+    shown = [s for s in solvers if any(t.units(sweep, task, stages[0], solver=s) for task in tasks)]
+    if len(shown) < 2:
+        return []
+    rows = []
+    for task in tasks:
+        for arm in t.arms(sweep, task):
+            cells = [[t.cell(sweep, task, m, arm, solver=s) for m in stages] for s in shown]
+            if any(c for cs in cells for c in cs):
+                rows.append([task, arm, *(" / ".join(_f(c["mean"], 3, True) if c else "-" for c in cs)
+                                          + (f" (n={cs[0]['n']})" if cs[0] else "") for cs in cells)])
+    if not rows:
+        return []
+    return ["CEM-stage Spearman per solver (random / mid / elite: the solver's first round, its middle round and "
+            "its last round's elites, against the paper's real cost); paired tests: `orchestrator compare "
+            "--baseline-solver`.", "", *_table(["task", "variant", *shown], rows)]
 
 
 def _sigreg_section(t: Tables, sweep: str) -> list[str]:
@@ -382,7 +520,9 @@ def _spearman_section(t: Tables, sweep: str, baseline: str) -> list[str]:
 def _support_section(t: Tables, store: ResultStore, sweep: str) -> list[str]:
     """Per task and arm: pairs, undefined and low-support counts of the Spearman diagnostics."""
     rows = []
-    for unit, job, rec in _units(store):
+    units = _units(store)
+    several = len({u.solver for u, job, _ in units if u.sweep == sweep and job["kind"] == "diagnose"} - {None}) > 1
+    for unit, job, rec in units:
         if unit.sweep != sweep or job["kind"] != "diagnose":
             continue
         if unit.epoch != t.last_epoch.get((sweep, unit.task)):
@@ -401,14 +541,16 @@ def _support_section(t: Tables, store: ResultStore, sweep: str) -> list[str]:
             labels = stage.attrs.get("stages", []) if rho.ndim == 2 else [""]
             rho2 = rho.reshape(rho.shape[0], -1)
             d2 = distinct.reshape(distinct.shape[0], -1)
+            solver = stage_solver(unit, job, stage) if several else None
             for j, label in enumerate(labels):
-                name = diagnostic + (f" {label}" if label else "") + (f" ({rc})" if rc != "paper" else "")
+                name = (diagnostic + (f" {label}" if label else "") + (f" ({rc})" if rc != "paper" else "")
+                        + (f" [{solver}]" if solver else ""))
                 rows.append([unit.task, unit.arm, f"s{unit.train_seed}", name, str(rho2.shape[0]),
                              str(int(np.isnan(rho2[:, j]).sum())), str(int((d2[:, j] < below).sum())),
                              "excluded: " + SPEARMAN_EXCLUDED[unit.task] if unit.task in SPEARMAN_EXCLUDED else ""])
     if not rows:
         return []
-    rows.sort(key=lambda r: (r[0], t.order(r[1]), r[2], r[3]))
+    rows.sort(key=lambda r: (task_order(r[0]), t.order(r[1]), r[2], r[3]))
     return ["### Spearman support", "",
             "Pairs whose latent or real cost vector is constant are undefined; pairs with fewer than the "
             "configured number of distinct real costs are low-support.", "",
@@ -542,7 +684,7 @@ def _loss_figure(store: ResultStore, t: Tables, sweep: str, out: Path) -> Path |
     if not series:
         return None
     plt = _plt()
-    tasks = sorted({k[0] for k in series})
+    tasks = sorted({k[0] for k in series}, key=task_order)
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.2), squeeze=False)
     for ax, task in zip(axes[0], tasks):
         for (tk, arm), curves in sorted(series.items(), key=lambda kv: t.order(kv[0][1])):
@@ -602,7 +744,7 @@ def _disp_figure(store: ResultStore, t: Tables, sweep: str, out: Path) -> Path |
     if not points:
         return None
     plt = _plt()
-    keys = sorted(points, key=lambda k: (k[0], t.order(k[1])))
+    keys = sorted(points, key=lambda k: (task_order(k[0]), t.order(k[1])))
     fig, axes = plt.subplots(1, len(keys), figsize=(3.3 * len(keys), 3.1), squeeze=False)
     rng = np.random.default_rng(0)
     for ax, key in zip(axes[0], keys):
@@ -642,7 +784,8 @@ def write_report(store: ResultStore, out: str | Path, sweeps: list[str] | None =
         lines += [f"## Sweep `{name}`", "", d.get("description", "") if isinstance(d, dict) else "", "",
                   f"Jobs: {', '.join(f'{n} {s}' for s, n in sorted(states.items()))}. Baseline: `{baseline}`. "
                   f"Preset: `{d.get('preset', '?') if isinstance(d, dict) else '?'}`.", ""]
-        sections = (_family_section(tables, name, baseline) + _success_section(tables, name, baseline) + _sigreg_section(tables, name)
+        sections = (_family_section(tables, name, baseline) + _success_section(tables, name, baseline)
+                    + _solver_section(tables, name) + _sigreg_section(tables, name)
                     + _spearman_section(tables, name, baseline) + _support_section(tables, store, name)
                     + _sensitivity_section(tables, name, "beta", baseline)
                     + _sensitivity_section(tables, name, "alpha", baseline)

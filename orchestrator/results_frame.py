@@ -2,7 +2,8 @@
 
 ``open_store(path).frame(**where)`` has one row per (job, stage metric, epoch, evaluation seed) with the
 columns of ``orchestrator.query.COLUMNS`` (the sweep, the task, the arm as values: variant and
-weights, the training seed, the epoch, the evaluation seed, the metric, its real cost, value and n),
+weights, the training seed, the epoch, the solver, the evaluation seed, the metric, its real cost, value
+and n),
 the same rows ``orchestrator query --format csv`` prints. Missing values (a reference has no training
 seed, a per-seed row no undefined count) are ``None``.
 """
@@ -14,8 +15,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from orchestrator.query import (COLUMNS, COMPARE_COLUMNS, compare, filter_rows, load_rows, parse_where,
-                                unit_rows)
+from orchestrator.query import (COLUMNS, COMPARE_COLUMNS, compare, compare_solvers, filter_rows, load_rows,
+                                parse_where, unit_rows)
 from orchestrator.store import ResultStore
 
 
@@ -39,11 +40,17 @@ class StoreReader:
         return frame.where(frame.notna(), None)
 
 
-    def compare(self, baseline: str, metric: str | None = None) -> pd.DataFrame:
+    def compare(self, baseline: str | None = None, metric: str | None = None, *,
+                baseline_solver: str | None = None) -> pd.DataFrame:
         """``orchestrator compare --format csv`` as a DataFrame: one row per (sweep, task, epoch, metric,
-        real cost, variant) paired against the ``baseline`` variant, Holm across the whole frame; a
-        table that could not be paired is a row with ``error`` set."""
-        rows = [r.to_dict() for r in compare(self.store, baseline, metric)]
+        real cost, variant, solver), every variant paired against the ``baseline`` variant (per solver) or,
+        with ``baseline_solver`` instead, every solver against that solver (per variant and the oracle);
+        Holm across the whole frame; a table that could not be paired is a row with ``error`` set."""
+        if (baseline is None) == (baseline_solver is None):
+            raise ValueError("give exactly one of baseline (a variant) and baseline_solver (a solver label)")
+        found = (compare(self.store, baseline, metric) if baseline is not None
+                 else compare_solvers(self.store, baseline_solver, metric))
+        rows = [r.to_dict() for r in found]
         frame = pd.DataFrame([[r.get(c) for c in COMPARE_COLUMNS] for r in rows], columns=list(COMPARE_COLUMNS),
                              dtype=object)
         return frame.where(frame.notna(), None)

@@ -77,7 +77,8 @@ class StatusView:
         snap = self._scheduler.snapshot()
         if self.store is not None:
             self.store.write_status({"pid": os.getpid(), "sweep": self.sweep_name, "started": self.started,
-                                     "heartbeat": now(), "heartbeat_unix": time.time(), "final": final, **snap})
+                                     "heartbeat": now(), "heartbeat_unix": time.time(), "final": final, **snap},
+                                    final=final)
         if final:
             return
         if self.tty:

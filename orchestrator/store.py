@@ -13,6 +13,13 @@ Layout (see ``LAYOUT`` for the README text)::
     STORE/status.json                    the running orchestrator's live state (atomically replaced)
     STORE/.writer.lock, .writer.json     the writer's lock and its holder record (``orchestrator.store_lock``)
 
+A store is a directory or an object-storage URL (``s3://bucket/prefix``, ``dalewm.object_storage``). A
+remote store is worked on through a local working copy (the node cache's mirror of the URL): opening it
+downloads what changed of the records (``jobs``, ``sweeps``, ``reports``, the root and ``status.json``;
+datasets and checkpoints are fetched by the jobs that open them, on their own nodes), and its writer
+uploads each record, dataset, report and sweep entry as it commits it locally, the group's ``zarr.json``
+last, so a reader of the bucket sees a record whole or not at all.
+
 A job's group is assembled in ``STORE/.staging`` and renamed into ``jobs/`` only when every array and
 attribute is written, so a reader sees a record whole or not at all; records are buffered and written in
 blocks by the store's one writer thread (``orchestrator.record_writer``). Nothing is consolidated: readers
@@ -39,6 +46,7 @@ import numpy as np
 import zarr
 import zarr.errors
 
+from dalewm import object_storage as remote
 from dalewm.errors import InputError
 from dalewm.results import Metric, StageResult
 from orchestrator.record_writer import RecordWriter
@@ -66,6 +74,7 @@ class JobState(StrEnum):
 
 
 DONE, FAILED = JobState.DONE, JobState.FAILED
+STATUS_PUSH_S = 2.0   # a remote store's live status is uploaded at most this often (and at the end)
 
 # What reading a damaged stored file raises (truncated JSON, a garbage chunk, a missing key)
 UNREADABLE = (OSError, ValueError, TypeError, KeyError, RuntimeError)
@@ -175,20 +184,36 @@ class ResultStore:
     """A store directory. ``writable=True`` creates it if needed and refuses what cannot be written."""
 
     def __init__(self, root: str | os.PathLike, *, writable: bool = False, where: str = "--store"):
-        self.root = Path(os.path.abspath(root))  # jobs in other processes and on other nodes get absolute paths
+        self.url: str | None = None   # the object-storage URL of a remote store
+        if remote.is_remote(root):
+            try:
+                self.url = remote.normalize(str(root))
+            except ValueError as exc:
+                raise InputError(str(root), where, str(exc).split(": ", 1)[-1]) from None
+            if remote.protocol(self.url) not in remote.PROTOCOLS:
+                raise InputError(str(root), where, f"object storage must be one of {', '.join(p + '://' for p in remote.PROTOCOLS)}")
+            self.root = remote.local_path(self.url)   # the working copy
+        else:
+            self.root = Path(os.path.abspath(root))  # jobs in other processes and on other nodes get absolute paths
         self.where = where
         self.writer = RecordWriter(self.commit)   # the store's one writer (the orchestrator's)
+        self._status_pushed = 0.0
+        if self.url is not None:
+            self.refresh(writable)
         if (self.root / "zarr.json").exists():
             try:
                 attrs = _attrs(self.root)
             except (OSError, ValueError, zarr.errors.BaseZarrError) as exc:
-                raise InputError(str(self.root), "format", f"not a readable result store ({exc.__class__.__name__})") from None
+                raise InputError(self.location, "format", f"not a readable result store ({exc.__class__.__name__})") from None
             fmt = attrs.get("format")
             if fmt != STORE_FORMAT:
-                raise InputError(str(self.root), "format",
+                raise InputError(self.location, "format",
                                  f"written by an incompatible version (format {fmt!r}; this code reads {STORE_FORMAT!r})")
         elif not writable:
-            raise InputError(str(self.root), where, "no result store here (run a sweep first)")
+            raise InputError(self.location, where, "no result store here (run a sweep first)")
+        elif self.url is not None:
+            if any(not k.startswith(LOCK_PREFIX) for k in self._remote(lambda: remote.listing(self.url))):
+                raise InputError(self.url, where, "holds objects and is not a result store (nor an empty prefix)")
         elif self.root.exists() and (not self.root.is_dir() or any(not p.name.startswith(LOCK_PREFIX)
                                                                     for p in self.root.iterdir())):
             raise InputError(str(self.root), where, "exists and is not a result store (nor an empty directory)")
@@ -212,13 +237,98 @@ class ResultStore:
                 root.require_group(name)
         except OSError as exc:
             raise InputError(str(self.root), self.where, f"cannot create the store ({exc.strerror})") from None
+        if self.url is not None:
+            self._remote(lambda: [remote.publish(self.root / f"{name}/zarr.json", remote.join(self.url, name, "zarr.json"))
+                                for name in ("jobs", "sweeps")] + [
+                remote.publish(self.root / "zarr.json", remote.join(self.url, "zarr.json"))])
+
+    # -- object storage ------------------------------------------------------------------------------
+    @property
+    def location(self) -> str:
+        """The store as every node names it: its URL, or its absolute directory."""
+        return self.url or str(self.root)
+
+    PULLED = ("jobs", "sweeps", "reports")   # what a remote store's working copy mirrors (besides its root files)
+    ROOT_FILES = ("zarr.json", "status.json")
+
+    def refresh(self, writable: bool = False) -> None:
+        """Bring a remote store's working copy up to date with the bucket: download the records, sweep entries,
+        reports and root files that changed, and drop local ones the bucket no longer has (the bucket is the
+        truth; a record committed here but never uploaded is run again). A no-op for a local store."""
+        if self.url is None:
+            return
+        manifest_path = self.root / ".remote-etags.json"
+        try:
+            known = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
+        except (OSError, ValueError):
+            known = {}
+
+        def pull():
+            if writable:
+                remote.filesystem(self.url)[0].ls(self.url.split("://", 1)[1].split("/")[0])  # the bucket answers
+            found: dict[str, str] = {}
+            for prefix in self.PULLED:
+                found.update({f"{prefix}/{k}": tag for k, tag in remote.listing(remote.join(self.url, prefix)).items()})
+            fs, key = remote.filesystem(self.url)
+            for name in self.ROOT_FILES:
+                try:
+                    found[name] = str(fs.info(f"{key}/{name}").get("ETag"))
+                except FileNotFoundError:
+                    pass
+            return found
+
+        found = self._remote(pull)
+        changed = [k for k, tag in found.items() if known.get(k) != tag or not (self.root / k).exists()]
+        self.root.mkdir(parents=True, exist_ok=True)
+        self._remote(lambda: remote.download(self.url, changed, self.root))
+        for prefix in self.PULLED:
+            base = self.root / prefix
+            for path in (base.rglob("*") if base.is_dir() else ()):
+                rel = path.relative_to(self.root).as_posix()
+                if path.is_file() and rel not in found and not rel.startswith(f"{prefix}/.staging"):
+                    path.unlink()
+            for path in sorted(base.rglob("*") if base.is_dir() else (), key=lambda p: -len(p.parts)):
+                if path.is_dir() and not any(path.iterdir()):
+                    path.rmdir()   # a removed record's empty directories are no group
+        for name in self.ROOT_FILES:
+            if name not in found:
+                (self.root / name).unlink(missing_ok=True)
+        tmp = manifest_path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(found))
+        os.replace(tmp, manifest_path)
+
+    def _remote(self, action):
+        """Run one object-storage call; what the bucket refuses or cannot be reached for is one line."""
+        try:
+            return action()
+        except ImportError:
+            raise InputError(self.location, self.where, "object storage needs s3fs (pip install -e '.[s3]')") from None
+        except FileNotFoundError as exc:
+            raise InputError(self.location, self.where, f"bucket or key not found ({exc})") from None
+        except PermissionError as exc:
+            raise InputError(self.location, self.where, f"access denied ({exc})") from None
+        except Exception as exc:
+            if not remote.is_storage_error(exc):
+                raise
+            reason = " ".join(str(exc).split())[:200]
+            raise InputError(self.location, self.where, f"object storage failed ({type(exc).__name__}: {reason})") from None
+
+    def publish_output(self, path: str | os.PathLike, last: tuple[str, ...] = ("zarr.json",)) -> None:
+        """Upload a job's finished output under the working copy (a dataset, a report) to the bucket, before
+        its record says it is there. A no-op for a local store."""
+        if self.url is None:
+            return
+        rel = Path(os.path.abspath(path)).relative_to(self.root).as_posix()
+        self._remote(lambda: remote.publish(path, remote.join(self.url, rel), last=last))
 
     # -- paths ---------------------------------------------------------------------------------------
     def dataset_dir(self, job_id: str) -> Path:
         return self.root / "datasets" / job_id
 
-    def checkpoint_dir(self, job_id: str) -> Path:
-        return self.root / "checkpoints" / job_id
+    def checkpoint_dir(self, job_id: str) -> str:
+        """Where a training job writes: under the store, as every node names it (a remote store's training
+        task writes on its own node and uploads the finished run)."""
+        return f"{self.location}/checkpoints/{job_id}"
 
     def report_dir(self, sweep_name: str) -> Path:
         return self.root / "reports" / sweep_name
@@ -228,7 +338,9 @@ class ResultStore:
         root, so a store that is moved, copied or mounted elsewhere still finds its files."""
         if isinstance(outputs, dict):
             return {k: self.stored_paths(v) for k, v in outputs.items()}
-        if isinstance(outputs, (str, Path)):
+        if isinstance(outputs, str) and self.url is not None and outputs.startswith(self.url + "/"):
+            return outputs[len(self.url) + 1:]
+        if isinstance(outputs, (str, Path)) and not remote.is_remote(outputs):
             path = Path(os.path.abspath(outputs))
             return path.relative_to(self.root).as_posix() if path.is_relative_to(self.root) else str(outputs)
         return outputs
@@ -238,7 +350,9 @@ class ResultStore:
         if isinstance(outputs, dict):
             return {k: self.local_paths(v) for k, v in outputs.items()}
         if isinstance(outputs, str):
-            return str(self.root / outputs)
+            if remote.is_remote(outputs) or os.path.isabs(outputs):
+                return outputs
+            return remote.join(self.url, outputs) if self.url is not None else str(self.root / outputs)
         return outputs
 
     def remove_leftovers(self) -> list[Path]:
@@ -279,6 +393,10 @@ class ResultStore:
                 os.rename(staging, target)
         finally:
             shutil.rmtree(staging, ignore_errors=True)
+        if self.url is not None:
+            url = remote.join(self.url, "jobs", record.id)
+            self._remote(lambda: (remote.remove(url, first=["zarr.json"]),
+                                remote.publish(self.root / "jobs" / record.id, url, last=["zarr.json"])))
 
     def records(self) -> dict[str, dict]:
         """Every committed job record (attrs only), by job id."""
@@ -344,7 +462,13 @@ class ResultStore:
             "source": source, "definition": definition, "baseline": graph.sweep.baseline,
             "jobs": [j.to_dict() for j in graph.jobs], "runs": runs, "updated": now(),
         }))
+        self._publish_sweep(key)
         return key
+
+    def _publish_sweep(self, key: str) -> None:
+        if self.url is not None:
+            self._remote(lambda: remote.publish(self.root / "sweeps" / key, remote.join(self.url, "sweeps", key),
+                                              last=["zarr.json"]))
 
     def finish_sweep_run(self, key: str, exit_code: int, counts: dict) -> None:
         path = self.root / "sweeps" / key
@@ -353,6 +477,7 @@ class ResultStore:
         if runs:
             runs[-1] = {**runs[-1], "finished": now(), "exit_code": exit_code, "counts": counts}
         group.attrs.update({"runs": jsonable(runs), "updated": now()})
+        self._publish_sweep(key)
 
     def sweeps(self, latest_only: bool = True) -> list[dict]:
         """Sweep records, newest definition per name first unless ``latest_only=False``."""
@@ -368,10 +493,17 @@ class ResultStore:
         return sorted(out, key=lambda a: a["name"])
 
     # -- live status ---------------------------------------------------------------------------------
-    def write_status(self, status: dict) -> None:
+    def write_status(self, status: dict, final: bool = False) -> None:
         tmp = self.root / f".status-{os.getpid()}.json"
         tmp.write_text(json.dumps(jsonable(status)))
         os.replace(tmp, self.root / "status.json")
+        if self.url is not None and (final or time.monotonic() - self._status_pushed >= STATUS_PUSH_S):
+            self._status_pushed = time.monotonic()
+            try:
+                remote.publish(self.root / "status.json", remote.join(self.url, "status.json"))
+            except Exception as exc:
+                if not remote.is_storage_error(exc):
+                    raise   # the live view is best effort: the next tick tries again
 
     def read_status(self) -> dict | None:
         path = self.root / "status.json"

@@ -4,29 +4,34 @@ A sweep file names a task (or tasks), a model preset, how to collect each task's
 with their parameter grids, training, the online evaluation, the diagnostics and the resources. Its
 sections are dalewm's own configurations: ``train`` is ``dalewm.training.config.TrainSettings`` (plus
 the training seeds and the checkpoints to evaluate), ``evaluate`` is
-``dalewm.planning.evaluation.EvaluationConfig`` with its ``CEMConfig`` (plus the references) and
-``diagnostics`` is ``dalewm.diagnostics.config.DiagnosticsConfig`` (plus the diagnostics to run), so a
-new field of those configs is a sweep key without an edit here. ``sweep_json_schema()`` is the JSON
-Schema of the file (``orchestrator sweep --schema``). ``orchestrator.job_graph.expand`` turns a sweep
-into jobs.
+``dalewm.planning.evaluation.EvaluationConfig`` with its solver (plus the references; ``solver`` may
+also be a list, a grid of solvers evaluated side by side) and ``diagnostics`` is
+``dalewm.diagnostics.config.DiagnosticsConfig`` (plus the diagnostics to run), so a new field of those
+configs is a sweep key without an edit here. ``sweep_json_schema()`` is the JSON Schema of the file
+(``orchestrator sweep --schema``). ``orchestrator.job_graph.expand`` turns a sweep into jobs.
+
+Which solver plans which model (``unfit``): every solver plans a trained checkpoint, except one with
+``goal_start`` where the arm trains no goal-action head; the oracle reference is planned by every
+sampling solver without ``goal_start`` (it is a simulator: no gradient, no heads).
 """
 
 from __future__ import annotations
 
 import itertools
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import Field, NonNegativeInt, PositiveFloat, PositiveInt, ValidationError, model_validator
+from pydantic import (Field, NonNegativeInt, PositiveFloat, PositiveInt, TypeAdapter, ValidationError, WrapValidator,
+                      model_validator)
 
 from dalewm.config import Config
-from dalewm.diagnostics.config import DIAGNOSTICS, DiagnosticsConfig
+from dalewm.diagnostics.config import DIAGNOSTICS, SOLVER_DIAGNOSTICS, DiagnosticsConfig, is_sampling
 from dalewm.envs import TASK_NAMES
 from dalewm.errors import InputError, input_error
 from dalewm.model.config import PRESETS, VARIANTS, resolve_weights
 from dalewm.planning.cem import CEMConfig
-from dalewm.planning.solvers import needs_gradient
+from dalewm.planning.solvers import SolverConfig, needs_gradient
 from dalewm.planning.evaluation import EvaluationConfig
 from dalewm.planning.references import REFERENCES, ROLES
 from dalewm.training.config import TrainSettings
@@ -40,13 +45,36 @@ VARIANT_WEIGHTS: dict[str, dict[str, float]] = {name: w.to_dict() for name, w in
 # SPEC section 4: who collects each task's data.
 DEFAULT_POLICY = {"pusht": "expert", "tworoom": "expert", "reacher": "random", "cube": "expert"}
 
-# diagnostics settings that default to the online CEM's (evaluate.solver, kind cem) when the file leaves them out
+# diagnostics settings that default to the evaluation's sampling solver's (evaluate.solver) when the file leaves
+# them out; a setting the file gives overrides that solver's
 CEM_SHARED = ("samples", "iterations", "elites", "var_scale", "horizon")
 
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
 
 Task = Literal[TASK_NAMES]
 Grid = dict[Literal[SWEEPABLE], float | list[float]]
+
+_ONE_SOLVER, _SOLVER_LIST = TypeAdapter(SolverConfig), TypeAdapter(list[SolverConfig])
+
+
+def _one_or_list(value, handler, info):
+    """A solver or a list of them, each validated as ``SolverConfig`` (errors name ``solver.mppi`` or
+    ``solver[1].mppi``, never the union's branches); the file is validated strictly."""
+    return (_SOLVER_LIST if isinstance(value, list) else _ONE_SOLVER).validate_python(value, strict=True)
+
+
+SolverGrid = Annotated[SolverConfig | list[SolverConfig], WrapValidator(_one_or_list)]
+
+
+def unfit(solver, weights: dict | None) -> str | None:
+    """Why ``solver`` cannot plan a model, or None: a trained arm (``weights``, SPEC 5's loss weights) or,
+    with None, the oracle (a simulator: no gradient, no heads)."""
+    if weights is None and needs_gradient(solver):
+        return f"the {solver.kind} solver needs a differentiable model, and the oracle plans on the simulator"
+    if solver.goal_start and (weights is None or not weights["beta"] > 0):
+        return (f"goal_start starts the {solver.kind} proposal at the goal-action head's actions, and "
+                f"{'the oracle has' if weights is None else 'this arm trains'} no goal-action head")
+    return None
 
 
 class DatasetSection(Config):
@@ -99,8 +127,13 @@ class TrainSection(TrainSettings):
 
 
 class EvaluateSection(EvaluationConfig):
-    """Online closed-loop MPC evaluation (SPEC section 7): EvaluationConfig, plus the references."""
+    """Online closed-loop MPC evaluation (SPEC section 7): EvaluationConfig, plus the references; its solver
+    may be a list (a grid: one evaluation per solver of each checkpoint and of the oracle)."""
 
+    solver: SolverGrid = Field(default_factory=CEMConfig)
+    """the planner {kind: cem | icem | mppi | gradient, ...its fields}, or a list of planners: every checkpoint
+    (and the oracle reference) is then evaluated once with each solver that can plan it; the default is the
+    paper's CEM 300 x 30"""
     references: list[Literal[REFERENCES]] = Field(
         default_factory=lambda: list(REFERENCES),
         description="references evaluated once per dataset on the same episodes, of: "
@@ -110,20 +143,35 @@ class EvaluateSection(EvaluationConfig):
     def _check_references(self):
         if len(set(self.references)) != len(self.references):
             raise ValueError("references: names a reference twice")
-        if needs_gradient(self.solver) and "oracle" in self.references:
-            raise ValueError(f"solver: the {self.solver.kind} solver needs a differentiable model, and the oracle "
-                             f"reference plans on the simulator (leave oracle out of references, or plan with "
-                             f"cem, icem or mppi)")
+        solvers = self.solvers
+        if not solvers:
+            raise ValueError("solver: an empty list (give one solver, or several)")
+        for i, s in enumerate(solvers):
+            if s in solvers[:i]:
+                raise ValueError(f"solver: entry {i} repeats entry {solvers.index(s)} (each solver once)")
+        why = [unfit(s, None) for s in solvers]
+        if "oracle" in self.references and all(why):
+            raise ValueError(f"solver: {'; '.join(dict.fromkeys(why))} (leave oracle out of references, or plan "
+                             f"with cem, icem or mppi)")
         return self
 
-    def evaluation(self) -> EvaluationConfig:
-        return EvaluationConfig(**{k: getattr(self, k) for k in EvaluationConfig.model_fields})
+    @property
+    def solvers(self) -> list:
+        """The solver grid: ``solver`` as a list (one entry for a single solver)."""
+        return list(self.solver) if isinstance(self.solver, list) else [self.solver]
+
+    def evaluation(self, solver) -> EvaluationConfig:
+        """The EvaluationConfig of one evaluation: these settings with ``solver`` (one of ``solvers``)."""
+        return EvaluationConfig(**{k: getattr(self, k) for k in EvaluationConfig.model_fields if k != "solver"},
+                                solver=solver)
 
 
 class DiagnosticsSection(DiagnosticsConfig):
-    """Which diagnostics run on every evaluated checkpoint (``run``), and their DiagnosticsConfig sizes;
-    the CEM settings (samples, iterations, elites, var_scale, horizon) default to the online solver's when
-    it is a CEM (``evaluate.solver``)."""
+    """Which diagnostics run on every evaluated checkpoint (``run``), and their DiagnosticsConfig sizes.
+    cem_stage and elite_geometry plan with each sampling solver of ``evaluate.solver`` that plans the
+    checkpoint (one diagnose job each; samples, iterations, elites, var_scale and horizon given here
+    override that solver's), or with this section's own ``solver``; without a sampling solver, with the
+    CEM of those settings (the paper's by default)."""
 
     run: list[Literal[DIAGNOSTICS]] = Field(default_factory=list)
     """diagnostics to run (an empty list: none)"""
@@ -134,11 +182,23 @@ class DiagnosticsSection(DiagnosticsConfig):
             raise ValueError("run: names a diagnostic twice")
         return self
 
-    def config(self, cem: CEMConfig | None) -> DiagnosticsConfig:
-        """The resolved DiagnosticsConfig: the file's settings over the online CEM's over the defaults."""
-        values = {k: getattr(cem, k) for k in CEM_SHARED} if cem is not None else {}
-        values.update({k: getattr(self, k) for k in self.model_fields_set if k != "run"})
-        return DiagnosticsConfig(**values)
+    def config(self, solver=None) -> DiagnosticsConfig:
+        """The resolved DiagnosticsConfig for the CEM-stage runs of ``solver`` (an evaluation's solver, or
+        None): the file's settings over the solver's over the defaults. A CEM that the flat CEM settings
+        describe is given by them (so a CEM sweep's diagnose jobs keep the ids they had before ``solver``
+        existed); any other sampling solver is the config's ``solver``; the file's own ``solver`` wins."""
+        given = {k: getattr(self, k) for k in self.model_fields_set if k != "run"}
+        if "solver" in given or solver is None or not is_sampling(solver):
+            return DiagnosticsConfig(**given)
+        sizes = {k: given.pop(k) for k in CEM_SHARED if k in given}
+        stage = type(solver)(**{**solver.model_dump(), **sizes,
+                                "receding_horizon": min(solver.receding_horizon, sizes.get("horizon", solver.horizon))})
+        if isinstance(stage, CEMConfig):
+            flat = {k: getattr(stage, k) for k in CEM_SHARED}
+            if stage.model_copy(update={"receding_horizon": stage.horizon}) == \
+                    CEMConfig(**flat, receding_horizon=stage.horizon):
+                return DiagnosticsConfig(**flat, **given)
+        return DiagnosticsConfig(solver=stage, horizon=stage.horizon, **given)
 
 
 class ResourcesSection(Config):
@@ -193,13 +253,25 @@ class Sweep(Config):
         return list(self.tasks) if self.tasks else [self.task]
 
     @property
-    def online_cem(self) -> CEMConfig | None:
-        """The online planner when it is a CEM (the CEM-stage diagnostics then default to its sizes)."""
-        solver = self.evaluate.solver if self.evaluate is not None else None
-        return solver if isinstance(solver, CEMConfig) else None
+    def solvers(self) -> list:
+        """The evaluation's solver grid (empty without an evaluation)."""
+        return self.evaluate.solvers if self.evaluate is not None else []
+
+    def diagnose_configs(self, weights: dict) -> list[DiagnosticsConfig]:
+        """The DiagnosticsConfig of each diagnose job of a checkpoint trained with ``weights``: one per sampling
+        solver of the grid that plans it (the first job also runs the diagnostics that use no solver); one
+        when the file names diagnostics.solver, when no solver diagnostic runs (then as for the first
+        solver) or when the grid has no sampling solver (then the CEM of the diagnostics settings)."""
+        sampling = [s for s in self.solvers if is_sampling(s) and unfit(s, weights) is None]
+        if "solver" in self.diagnostics.model_fields_set or not sampling \
+                or not set(self.diagnostics.run) & set(SOLVER_DIAGNOSTICS):
+            first = self.solvers[0] if self.solvers else None
+            return [self.diagnostics.config(first if isinstance(first, CEMConfig) else None)]
+        return [self.diagnostics.config(s) for s in sampling]
 
     def diagnostics_config(self) -> DiagnosticsConfig:
-        return self.diagnostics.config(self.online_cem)
+        """The first diagnose job's config of the baseline arm (what the pair counts are checked on)."""
+        return self.diagnose_configs(variant_settings(self.baseline, self.variants.get(self.baseline))[0])[0]
 
 
 def sweep_json_schema() -> dict:
@@ -267,10 +339,8 @@ def parse_sweep(data: Any, where: str, preset_override: str | None = None) -> Sw
             raise InputError(where, "task" if sweep.task is not None else "tasks", f"task {t!r} {status[t]}")
     _check_dataset(sweep, where)
     _check_variants(sweep, where)
-    try:
-        sweep.diagnostics_config()
-    except ValidationError as exc:
-        raise input_error(where, exc, prefix="diagnostics") from None
+    _check_solvers(sweep, where)
+    _check_diagnostics(sweep, where)
     _check_units(sweep, where)
     return sweep
 
@@ -325,6 +395,48 @@ def _check_variants(sweep: Sweep, where: str) -> None:
         raise InputError(where, "baseline", f"{sweep.baseline!r} is not one of the sweep's variants")
     if len(variant_settings(sweep.baseline, sweep.variants[sweep.baseline])) != 1:
         raise InputError(where, "baseline", "the baseline variant must have a single parameter setting")
+
+
+def _arms(sweep: Sweep) -> list[tuple[str, dict]]:
+    """(variant, complete weights) of every arm of the sweep."""
+    return [(v, w) for v, grid in sweep.variants.items() for w in variant_settings(v, grid)]
+
+
+def _check_solvers(sweep: Sweep, where: str) -> None:
+    """Every arm is planned by some solver of the grid, and every solver plans something."""
+    if sweep.evaluate is None:
+        return
+    solvers, arms = sweep.solvers, _arms(sweep)
+    for variant, weights in arms:
+        why = [unfit(s, weights) for s in solvers]
+        if all(why):
+            raise InputError(where, "evaluate.solver", f"no solver plans variant {variant}: {why[0]}")
+    oracle = "oracle" in sweep.evaluate.references
+    for i, s in enumerate(solvers):
+        if all(unfit(s, w) for _, w in arms) and (not oracle or unfit(s, None)):
+            path = f"evaluate.solver[{i}]" if isinstance(sweep.evaluate.solver, list) else "evaluate.solver"
+            raise InputError(where, path, f"plans nothing in this sweep: {unfit(s, arms[0][1])}")
+
+
+def _check_diagnostics(sweep: Sweep, where: str) -> None:
+    """The resolved diagnostics of every arm validate, and the file's CEM-stage sizes fit each solver they
+    override (an MPPI has no var_scale), and a file's own solver plans every arm."""
+    d = sweep.diagnostics
+    own = "solver" in d.model_fields_set
+    for variant, weights in _arms(sweep):
+        if own and d.solver is not None and unfit(d.solver, weights):
+            raise InputError(where, "diagnostics.solver", f"cannot plan variant {variant}: {unfit(d.solver, weights)}")
+        if not own and set(d.run) & set(SOLVER_DIAGNOSTICS):
+            for s in sweep.solvers:
+                if is_sampling(s) and unfit(s, weights) is None:
+                    for k in CEM_SHARED:
+                        if k in d.model_fields_set and k not in type(s).model_fields:
+                            raise InputError(where, f"diagnostics.{k}", f"cem_stage plans with evaluate.solver's "
+                                                                        f"{s.kind}, which has no {k}")
+        try:
+            sweep.diagnose_configs(weights)
+        except ValidationError as exc:
+            raise input_error(where, exc, prefix="diagnostics") from None
 
 
 def _check_units(sweep: Sweep, where: str) -> None:

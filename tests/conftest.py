@@ -74,3 +74,52 @@ def perturbed_tiny_lewm(seed: int = 0):
 def perturbed_tiny_model():
     """Factory: ``perturbed_tiny_model(seed=0)`` -> a tiny LeWM planner model that responds to actions."""
     return perturbed_tiny_lewm
+
+
+@pytest.fixture(scope="session")
+def s3_server(tmp_path_factory):
+    """A local S3-compatible server (moto's server mode) for the object-storage tests: yields the
+    environment an AWS client needs to reach it (endpoint, dummy credentials, region)."""
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    log = tmp_path_factory.mktemp("moto") / "server.log"
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "moto.server", "-p", str(port)], stdout=out, stderr=out)
+    env = {"AWS_ACCESS_KEY_ID": "testing", "AWS_SECRET_ACCESS_KEY": "testing", "AWS_DEFAULT_REGION": "us-east-1",
+           "AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}"}
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+            break
+        except OSError:
+            if proc.poll() is not None or time.monotonic() > deadline:
+                proc.kill()
+                raise RuntimeError(f"moto's S3 server did not start: {log.read_text()[-2000:]}")
+            time.sleep(0.2)
+    yield env
+    proc.terminate()
+    proc.wait(timeout=30)
+
+
+@pytest.fixture
+def s3_env(s3_server, monkeypatch, tmp_path):
+    """This test's process talks to the S3 server, with its own node cache; returns a fresh bucket's name."""
+    import uuid
+
+    for key, value in s3_server.items():
+        monkeypatch.setenv(key, value)
+    monkeypatch.setenv("DALEWM_CACHE", str(tmp_path / "cache"))
+    import fsspec
+
+    fsspec.config.conf.pop("s3", None)
+    bucket = f"test-{uuid.uuid4().hex[:12]}"
+    fs = fsspec.filesystem("s3", skip_instance_cache=True)
+    fs.mkdir(bucket)
+    return bucket

@@ -31,6 +31,7 @@ import ray
 from dalewm.data.dataset import Dataset, Split, open_dataset, split_episodes
 from dalewm.data.episodes import GOAL_OFFSET
 from dalewm.errors import InputError
+from dalewm.object_storage import is_remote
 from dalewm.planning.actions import FRAMESKIP
 from dalewm.planning.cem import CEMConfig
 from dalewm.planning.solvers import SolverConfig, needs_gradient
@@ -234,7 +235,8 @@ def evaluate_reference(reference: str, dataset_path, eval_seeds: Sequence[int] =
         raise InputError("reference", reference, f"unknown reference; known: {', '.join(REFERENCES)}")
     if reference == "oracle":
         ds = open_dataset(dataset_path)
-        spec = {"kind": "oracle", "task": ds.task, "dataset": str(Path(ds.path).resolve()), "split_seed": split_seed}
+        where = str(dataset_path) if is_remote(dataset_path) else str(Path(ds.path).resolve())  # as every node names it
+        spec = {"kind": "oracle", "task": ds.task, "dataset": where, "split_seed": split_seed}
         if oracle_cost is not None:
             spec["cost"] = oracle_cost
         out = evaluate(spec, dataset_path, eval_seeds, episodes, workers, solver, progress, warm_start=warm_start,

@@ -22,6 +22,11 @@ Restarts: ``start_model_server`` sets ``max_restarts`` and ``max_task_retries``;
 rebuilds its models from the same specs in its constructor, and in-flight calls are re-run on it.
 That is at-least-once execution, harmless because a plan is a pure function of its request (seeded
 CEM; on a CPU bit-identical whatever the batch, see dalewm.planning.model_cost).
+
+A request with ``goal_start`` (the goal-action head's block as the solver's start) is refused at
+``plan`` when its model has no goal head (LeWM and the variants without one, the oracle), so it cannot
+fail the batch it would have joined; requests with and without carried iCEM elites share a batch
+(``plan_requests`` solves them apart).
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ from dalewm.planning.model_cost import (
     encode_grouped,
     final_latents,
     goal_cost,
+    goal_head,
 )
 from dalewm.planning.model_spec import ModelInfo, load_world_model
 from dalewm.planning.planner import plan_requests
@@ -161,6 +167,9 @@ class ModelServer:
         info = self._info[key]
         if needs_gradient(req.solver) and not getattr(self._models[key], "differentiable", True):
             raise ValueError(f"model {key!r} is not differentiable: the {req.solver.kind} solver cannot plan with it")
+        if req.solver.goal_start and goal_head(self._models[key]) is None:
+            raise ValueError(f"model {key!r} ({info.name}) has no goal-action head: goal_start needs a dalewm or "
+                             f"all_heads checkpoint")
         norm, dec = info.norm, req.normalizer
         if (dec.block_dim != info.block_dim or not np.array_equal(np.asarray(dec.mean, dtype=np.float64),
                                                                  np.asarray(norm.action_mean, dtype=np.float64))

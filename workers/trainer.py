@@ -9,11 +9,16 @@ is returned as it is, and an interrupted one is replaced.
 from __future__ import annotations
 
 import os
+import shutil
+import uuid
+from pathlib import Path
 
 import ray
 
+from dalewm import object_storage as remote
 from dalewm.errors import InputError
-from dalewm.train import TrainConfig, fit, read_train_result
+from dalewm.object_storage import is_remote
+from dalewm.train import RESULT_NAME, TrainConfig, fit, read_train_result
 
 
 def device_for_task() -> str:
@@ -40,7 +45,10 @@ def _same_run(done, config: TrainConfig) -> bool:
 
 def run_training(cfg: TrainConfig, board=None) -> dict:
     """Train (or return the finished run of) ``cfg`` on this task's device; returns TrainResult.to_dict().
-    ``board``: a ``ProgressBoard`` that receives the step-level progress (fire and forget)."""
+    ``board``: a ``ProgressBoard`` that receives the step-level progress (fire and forget). An ``out`` in
+    object storage is trained into a scratch directory of this node and uploaded when finished."""
+    if is_remote(cfg.out):
+        return _run_remote(cfg, board)
     config = TrainConfig(**(cfg.to_dict() | {"device": device_for_task(), "overwrite": True, "progress": False}))
     done = read_train_result(config.out)
     if done is not None:
@@ -53,6 +61,40 @@ def run_training(cfg: TrainConfig, board=None) -> dict:
     report = (lambda record: board.put.remote(record)) if board is not None else None
     result = fit(config, on_progress=report).to_dict()
     result["stage"]["attrs"]["node_id"] = ray.get_runtime_context().get_node_id()  # where it trained (provenance)
+    return result
+
+
+def _run_remote(cfg: TrainConfig, board) -> dict:
+    """A run whose ``out`` is a URL: a finished run there (its ``train_result.json``, uploaded last) is
+    fetched and returned; otherwise the run trains into a scratch directory, is uploaded with its result
+    last, and becomes this node's cached copy. The result names its files by URL, for every node."""
+    url = remote.normalize(cfg.out)
+    trained_on = None   # the node, when the run trains here (as the local branch records it)
+    if remote.exists(remote.join(url, RESULT_NAME)):
+        local = remote.fetch(url)
+    else:
+        local = remote.cache_root() / "scratch" / uuid.uuid4().hex
+        try:
+            trained = run_training(TrainConfig(**(cfg.to_dict() | {"out": str(local)})), board)
+            trained_on = trained["stage"]["attrs"].get("node_id")
+            remote.publish(local, url, last=[RESULT_NAME])
+            cached = remote.local_path(url)
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            if not cached.exists():
+                os.rename(local, cached)
+            local = cached
+        finally:
+            if local.parent.name == "scratch":
+                shutil.rmtree(local, ignore_errors=True)
+    done = read_train_result(local)
+    if done is None or not _same_run(done, TrainConfig(**(cfg.to_dict() | {"out": str(local)}))):
+        raise InputError(url, "out", "holds a finished training run of another configuration")
+    done.out = url
+    done.checkpoints = {e: remote.join(url, Path(p).name) for e, p in done.checkpoints.items()}
+    done.stage.attrs["checkpoints"] = {str(e): p for e, p in done.checkpoints.items()}
+    result = done.to_dict()
+    if trained_on is not None:
+        result["stage"]["attrs"]["node_id"] = trained_on
     return result
 
 

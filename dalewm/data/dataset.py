@@ -345,6 +345,14 @@ class Dataset:
 
 
 def open_dataset(path: str | os.PathLike) -> Dataset:
+    """The dataset at a local path or an object-storage URL (fetched once into this node's cache)."""
+    from dalewm.object_storage import fetch, is_remote
+
+    if is_remote(path):
+        try:
+            path = fetch(path)
+        except FileNotFoundError:
+            raise InputError(str(path), "dataset", "no such dataset in object storage") from None
     return Dataset(path)
 
 

@@ -1,14 +1,16 @@
 """CEM-stage Spearman (paper section 4.4, appendix A): rank agreement along the optimiser's own path.
 
-For each of 15 held-out pairs the full CEM of the online planner runs (300 samples x 30 iterations,
-top 30 elites) with a seed derived from (diagnostic seed, pair index). The latent costs the CEM itself
-computed are compared with the real costs of rolling out the same candidates at three stages:
-random (iteration 0) and mid (iteration 15) on min(S, max(2E, 64)) = 64 candidates subsampled uniformly
-(seeded) from the population, and elite, the final top-30 elites. The CEM projects its candidates
-onto the action box before scoring them (``dalewm.planning.projection``), so the population the model
-scored is exactly the one rolled out. One result per real cost of the task
-(``dalewm.diagnostics.real_cost``). The same runs feed elite_geometry (their predicted final latents
-and real final task states).
+For each of 15 held-out pairs the CEM-stage solver runs once (``DiagnosticsConfig.cem_stage_solver``:
+the paper's CEM 300 samples x 30 iterations, top 30 elites, or any sampling solver, cem, icem or
+mppi, the evaluation planned with) with a seed derived from (diagnostic seed, pair index). The latent
+costs the solver itself computed are compared with the real costs of rolling out the same candidates
+at three stages: random (round 0) and mid (round 15 of 30: half the solver's rounds) on
+min(N, max(2E, 64)) = 64 candidates subsampled uniformly (seeded) from the population (N the smaller of
+the two rounds' populations: iCEM's decay), and elite, the last round's E cheapest candidates. Every
+solver projects its candidates onto the action box before scoring them
+(``dalewm.planning.projection``), so the population the model scored is exactly the one rolled out.
+One result per real cost of the task (``dalewm.diagnostics.real_cost``). The same runs feed
+elite_geometry (their predicted final latents and real final task states).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from dalewm.diagnostics.ranks import distinct_counts, spearman, tie_groups
 from dalewm.diagnostics.real_cost import real_cost_stage
 from dalewm.diagnostics.summary import summarize_pairs
 from dalewm.envs.real_costs import PAPER
-from dalewm.planning.cem import CEMConfig
+from dalewm.planning.icem import ICEMConfig
 from dalewm.planning.requests import PlanRequest, PlanResult
 from dalewm.results import PerUnit, StageResult
 
@@ -42,20 +44,23 @@ class CemRuns:
 
     pairs: PairSet
     plans: list[PlanResult]
-    iterations: dict[str, int]          # stage -> CEM iteration (elite: the last one)
+    iterations: dict[str, int]          # stage -> solver round (elite: the last one)
     latent_cost: dict[str, np.ndarray]  # stage -> (P, n_stage)
     real_costs: dict[str, dict[str, np.ndarray]]  # real cost name -> stage -> (P, n_stage), ``paper`` first
     elite_task_state: np.ndarray        # (P, E, Dt) real final task states of the final elites
 
 
-def cem_config(cfg: DiagnosticsConfig) -> CEMConfig:
-    return CEMConfig(samples=cfg.samples, iterations=cfg.iterations, elites=cfg.elites, var_scale=cfg.var_scale,
-                     horizon=cfg.horizon, receding_horizon=cfg.horizon)
+def population(solver, round_: int) -> int:
+    """Candidates a sampling solver scores per request in ``round_`` (iCEM's populations decay)."""
+    return solver.population(round_) if isinstance(solver, ICEMConfig) else solver.samples
 
 
 def stage_size(cfg: DiagnosticsConfig) -> int:
-    """The paper's min(N, max(2E, 64)) with 64 = ``cfg.stage_candidates``."""
-    return min(cfg.samples, max(2 * cfg.elites, cfg.stage_candidates))
+    """The paper's min(N, max(2E, 64)) with 64 = ``cfg.stage_candidates`` and N the smaller population
+    of the random and mid rounds (a CEM's is ``samples`` in every round)."""
+    solver = cfg.cem_stage_solver
+    n = min(population(solver, 0), population(solver, cfg.resolved_mid_iteration))
+    return min(n, max(2 * solver.elites, cfg.stage_candidates))
 
 
 def request_seed(seed: int, pair: int) -> int:
@@ -64,10 +69,10 @@ def request_seed(seed: int, pair: int) -> int:
 
 def plan_requests_for(pairs: PairSet, cfg: DiagnosticsConfig, normalizer: ActionNormalizer,
                       first_pair: int = 0) -> list[PlanRequest]:
-    cem = cem_config(cfg)
+    solver = cfg.cem_stage_solver
     snaps = (0, cfg.resolved_mid_iteration)
-    return [PlanRequest(pairs.start.take([i]), pairs.goal.take([i]), request_seed(cfg.seed, first_pair + i), cem, snaps,
-                        normalizer=normalizer)
+    return [PlanRequest(pairs.start.take([i]), pairs.goal.take([i]), request_seed(cfg.seed, first_pair + i), solver,
+                        snaps, normalizer=normalizer)
             for i in range(len(pairs))]
 
 
@@ -92,9 +97,9 @@ def _stage_sets(plans: list[PlanResult], first_pair: int, cfg: DiagnosticsConfig
 
 def run_cem_stage(model: ModelAccess, real: RealWorld, normalizer: ActionNormalizer, pairs: PairSet,
                   cfg: DiagnosticsConfig, progress: Callable[[int], None] | None = None) -> CemRuns:
-    """Plan every pair with the full CEM and score its random, mid and elite candidates in reality."""
-    k = stage_size(cfg)
-    bounds = {"random": slice(0, k), "mid": slice(k, 2 * k), "elite": slice(2 * k, 2 * k + cfg.elites)}
+    """Plan every pair with the CEM-stage solver and score its random, mid and elite candidates in reality."""
+    k, elites = stage_size(cfg), cfg.cem_stage_solver.elites
+    bounds = {"random": slice(0, k), "mid": slice(k, 2 * k), "elite": slice(2 * k, 2 * k + elites)}
 
     def submit_plan(sl: slice):
         return lambda: (sl, model.plan(plan_requests_for(pairs.take(sl), cfg, normalizer, sl.start)))
@@ -108,7 +113,7 @@ def run_cem_stage(model: ModelAccess, real: RealWorld, normalizer: ActionNormali
         return go
 
     p = len(pairs)
-    latent = np.empty((p, 2 * k + cfg.elites))
+    latent = np.empty((p, 2 * k + elites))
     real_cost = {name: np.empty_like(latent) for name in real.real_costs}
     elite_states = None
     plans_all: list[PlanResult] = []
@@ -119,12 +124,12 @@ def run_cem_stage(model: ModelAccess, real: RealWorld, normalizer: ActionNormali
         for name in real_cost:
             real_cost[name][sl] = res.costs[name]
         if elite_states is None:
-            elite_states = np.empty((p, cfg.elites, res.final_task_state.shape[-1]))
+            elite_states = np.empty((p, elites, res.final_task_state.shape[-1]))
         elite_states[sl] = res.final_task_state[:, bounds["elite"]]
         plans_all.extend(plans)
         if progress:
             progress(sl.stop)
-    iterations = {"random": 0, "mid": cfg.resolved_mid_iteration, "elite": cfg.iterations - 1}
+    iterations = {"random": 0, "mid": cfg.resolved_mid_iteration, "elite": cfg.cem_stage_solver.rounds - 1}
     return CemRuns(pairs, plans_all, iterations, {s: latent[:, b] for s, b in bounds.items()},
                    {name: {s: cost[:, b] for s, b in bounds.items()} for name, cost in real_cost.items()},
                    elite_states)
@@ -149,6 +154,6 @@ def cem_stage_result(runs: CemRuns, cfg: DiagnosticsConfig, real_cost: str = PAP
         out.add_metric(f"cem_stage_spearman_{stage}", summary.mean, summary.defined,
                        PerUnit("spearman", {"stage": stage}))
     out.attrs.update(stages=list(STAGES), stage_iterations=runs.iterations, summary=summaries,
-                     cem=cem_config(cfg).to_dict(), stage_candidates=stage_size(cfg),
+                     solver=cfg.cem_stage_solver.to_dict(), stage_candidates=stage_size(cfg),
                      request_seeds=[request_seed(cfg.seed, i) for i in range(len(runs.pairs))])
     return out

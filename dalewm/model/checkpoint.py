@@ -205,7 +205,14 @@ def _fail(path: Path, field_name: str, reason: str) -> InputError:
 
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Checkpoint:
     """Read and verify a checkpoint: its bytes must match their hashes and its weights must load strictly
-    into the model it describes."""
+    into the model it describes. ``path`` may be an object-storage URL (fetched once into this node's cache)."""
+    from dalewm.object_storage import fetch, is_remote
+
+    if is_remote(path):
+        try:
+            path = fetch(path)
+        except FileNotFoundError:
+            raise _fail(Path(str(path)), "checkpoint", "no such object in object storage") from None
     path = Path(path)
     if not path.is_file():
         raise _fail(path, "checkpoint", "no such file" if not path.exists() else "not a file")

@@ -1,4 +1,5 @@
-"""The auxiliary heads of DA-LeWM and the all-heads ablation; used in training only, never in planning.
+"""The auxiliary heads of DA-LeWM and the all-heads ablation: trained beside the predictor; the
+goal-action head can also start a planner (``goal_start``, ``dalewm.planning.model_cost.goal_blocks``).
 
 Each head is an MLP with 2 hidden layers (Linear, LayerNorm, GELU) and a linear output. On a clip of
 latents z_0..z_3 and z-scored action blocks a_0..a_2 (block k = the 5 raw actions from frame k to k+1):

@@ -8,7 +8,9 @@ Per request r and iteration: sample S candidates mean_r + std_r * eps (eps ~ N(0
 keep the E cheapest (the elites) and refit mean_r and std_r to the elites. The proposal starts at
 mean 0 and std ``var_scale``. As in stable-worldmodel's CEMSolver (the solver LeWM and the paper
 used), the first candidate of every iteration is the current mean itself and std is the unbiased
-standard deviation of the elites. The plan is the final mean.
+standard deviation of the elites. The plan is the final mean. With ``goal_start`` the goal plan
+(``dalewm.planning.solver``) is the initial mean (unless a warm start gives one) and the last sample of
+every iteration.
 
 Executable candidates: with ``project`` (``dalewm.planning.projection.projector``) every sampled
 candidate is projected onto the action box before it is scored, and the proposal is refit on the
@@ -30,7 +32,8 @@ from typing import Literal
 import torch
 from pydantic import model_validator
 
-from dalewm.planning.solver import CostFn, PopulationSettings, SolverResult, check_snapshot_rounds, start_mean
+from dalewm.planning.solver import (CostFn, PopulationSettings, SolverResult, check_snapshot_rounds, goal_candidate,
+                                    start_mean)
 
 __all__ = ["CEMConfig", "CostFn", "cem"]
 
@@ -62,13 +65,14 @@ def _noise(generators: list[torch.Generator], shape: tuple[int, ...], device: to
 def cem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: CEMConfig, *,
         snapshot_iters: Sequence[int] = (), device: torch.device | str = "cpu",
         project: Callable[[torch.Tensor], torch.Tensor] | None = None,
-        init_mean: torch.Tensor | None = None) -> SolverResult:
+        init_mean: torch.Tensor | None = None, goal_block: torch.Tensor | None = None) -> SolverResult:
     """Minimise ``cost`` for ``len(seeds)`` requests at once; request r samples from ``seeds[r]``.
 
     NaN costs rank last (as +inf). Snapshots hold copies of the population of the asked iterations
     (0-based; the cheapest candidates of the last one are the returned elites). ``project`` maps the
     candidates (R, S, H, block_dim) onto the executable set before they are scored (module doc);
-    ``init_mean`` (R, H, block_dim) starts the proposal there instead of at 0 (a warm start).
+    ``init_mean`` (R, H, block_dim) starts the proposal there instead of at 0 (a warm start);
+    ``goal_block`` (R, block_dim) is the goal head's block of a goal start (``cfg.goal_start``).
     """
     if len(seeds) == 0:
         raise ValueError("cem needs at least one request")
@@ -76,7 +80,8 @@ def cem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: CEMConfig, *,
     iters = set(check_snapshot_rounds(snapshot_iters, cfg.iterations))
     r, s, e, h = len(seeds), cfg.samples, cfg.elites, cfg.horizon
     generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
-    mean = start_mean(init_mean, (r, h, block_dim), device)
+    goal = goal_candidate(cfg, goal_block, (r, h, block_dim), device)
+    mean = start_mean(init_mean, (r, h, block_dim), device, goal)
     std = torch.full((r, h, block_dim), float(cfg.var_scale), dtype=torch.float32, device=device)
     snapshots: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
     elites = elite_costs = None
@@ -84,6 +89,8 @@ def cem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: CEMConfig, *,
         candidates = mean[:, None] + std[:, None] * _noise(generators, (s, h, block_dim), device)
         if cfg.keep_mean:
             candidates[:, 0] = mean
+        if goal is not None:
+            candidates[:, -1] = goal
         if project is not None:
             candidates = project(candidates)
         costs = cost(candidates)

@@ -7,14 +7,15 @@ Each candidate improves at every step instead of being one draw among many, but 
 local minimum, so several restarts are optimised in parallel and the cheapest wins.
 
 Per request r: ``restarts`` candidates start at the proposal mean + var_scale * eps (eps ~ N(0, I), the
-first one the mean itself), as CEM's first samples do. Each of ``steps`` rounds scores the candidates
-and, except after the last round, takes one ``torch.optim.Adam`` step on the costs summed over requests
-and restarts (rows are independent, so every candidate gets its own cost's gradient; non-finite costs
-contribute none). With ``project`` the candidates are projected before the first round and after every
-Adam step (projected gradient descent), so every scored candidate is executable. The plan is the restart
-with the lowest cost in the last round, i.e. an actually scored candidate; the elites are all restarts,
-cheapest first (NaN costs rank last). Snapshot i holds the candidates and costs scored in round i, before
-that round's update.
+first one the mean itself), as CEM's first samples do; with ``goal_start`` the last restart starts at the
+goal plan (``dalewm.planning.solver``), which is also the mean where no warm start gives one. Each of
+``steps`` rounds scores the candidates and, except after the last round, takes one ``torch.optim.Adam``
+step on the costs summed over requests and restarts (rows are independent, so every candidate gets its
+own cost's gradient; non-finite costs contribute none). With ``project`` the candidates are projected
+before the first round and after every Adam step (projected gradient descent), so every scored candidate
+is executable. The plan is the restart with the lowest cost in the last round, i.e. an actually scored
+candidate; the elites are all restarts, cheapest first (NaN costs rank last). Snapshot i holds the
+candidates and costs scored in round i, before that round's update.
 
 Batch invariance as in ``cem``: request r draws its noise from its own generator seeded with ``seeds[r]``
 (on the CPU, float32) and Adam is elementwise, so a request's plan never depends on its batch.
@@ -30,7 +31,7 @@ from pydantic import ConfigDict, model_validator
 
 from dalewm.planning.solver import (CostFn, SolverResult, SolverSettings, cheapest, check_cost_shape,
                                     check_positive_finite, check_positive_ints, check_snapshot_rounds, gaussian_noise,
-                                    kind_required, ranked, start_mean)
+                                    goal_candidate, kind_required, ranked, start_mean)
 
 
 class GradientConfig(SolverSettings):
@@ -77,10 +78,11 @@ def _differentiable_costs(cost: CostFn, candidates: torch.Tensor) -> torch.Tenso
 def gradient(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: GradientConfig, *,
              snapshot_iters: Sequence[int] = (), device: torch.device | str = "cpu",
              project: Callable[[torch.Tensor], torch.Tensor] | None = None,
-             init_mean: torch.Tensor | None = None) -> SolverResult:
+             init_mean: torch.Tensor | None = None, goal_block: torch.Tensor | None = None) -> SolverResult:
     """Minimise a differentiable ``cost`` for ``len(seeds)`` requests at once by Adam from ``cfg.restarts`` starts.
 
-    ``init_mean`` (R, H, block_dim) is the mean the restarts start around (None: zeros). Snapshot rounds
+    ``init_mean`` (R, H, block_dim) is the mean the restarts start around (None: zeros, or the goal plan of
+    a goal start from ``goal_block`` (R, block_dim)). Snapshot rounds
     are 0..steps-1. TypeError when the cost's output does not require grad.
     """
     if len(seeds) == 0:
@@ -89,9 +91,12 @@ def gradient(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: GradientCo
     iters = set(check_snapshot_rounds(snapshot_iters, cfg.steps))
     r, h = len(seeds), cfg.horizon
     generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
-    mean = start_mean(init_mean, (r, h, block_dim), device)
+    goal = goal_candidate(cfg, goal_block, (r, h, block_dim), device)
+    mean = start_mean(init_mean, (r, h, block_dim), device, goal)
     start = mean[:, None] + float(cfg.var_scale) * gaussian_noise(generators, cfg.restarts, h, block_dim, device)
     start[:, 0] = mean
+    if goal is not None:
+        start[:, -1] = goal
     if project is not None:
         start = project(start)
     candidates = start.detach().requires_grad_(True)

@@ -12,14 +12,19 @@ in ``dalewm.planning.cem`` wastes most of its samples, so iCEM changes it where 
   max(2 * elites, int(samples * population_decay**-i)) candidates instead of ``samples``.
 - Keeping elites: a fraction of the previous iteration's elites joins the next population (they are
   scored again, so ``candidates_per_plan`` counts them). At iteration 0 the same slots hold the
-  caller's ``init_elites`` (last MPC step's elites, already shifted by the caller; MPC shifting is
-  the caller's business) and, where there are fewer of those, more fresh samples: every plan scores
-  the same number of candidates, warm-started or not.
+  caller's ``init_elites`` (the last MPC step's elites, shifted by the executed blocks:
+  ``dalewm.planning.mpc.shifted_elites``, on with ``shift_elites``) and, where there are fewer of
+  those, more fresh samples: every plan scores the same number of candidates, carried elites or not.
+  Shifted elites are shorter than the horizon; their missing last blocks are drawn from iteration 0's
+  proposal (mean + std x the same coloured noise, one draw per carried elite before the fresh samples),
+  as the paper fills the end of each shifted elite with a new sample.
 - Momentum: mean and std move to ``momentum * old + (1 - momentum) * fit(elites)``.
 - Best action: the plan is the cheapest candidate of the last iteration (already scored, and already
   projected when ``project`` is given), not the never-scored mean. The mean competes as a candidate:
   the paper adds it at the last iteration only; here (``keep_mean``) it replaces the first sample of
   every iteration, as in ``cem``, for simplicity.
+- Goal-head start (``goal_start``, ``dalewm.planning.solver``): the goal plan is the initial mean
+  (unless a warm start gives one) and the last fresh sample of every iteration.
 
 The conventions are ``cem``'s: candidates (R, S, H, block_dim) float32, NaN costs rank last, every
 candidate is projected before it is scored when ``project`` is given, and request r draws all its
@@ -39,7 +44,8 @@ import torch
 from pydantic import ConfigDict, model_validator
 
 from dalewm.planning.solver import (CostFn, PopulationSettings, SolverResult, cheapest, check_positive_finite,
-                                    check_snapshot_rounds, gaussian_noise, kind_required, score, start_mean)
+                                    check_snapshot_rounds, gaussian_noise, goal_candidate, kind_required, score,
+                                    start_mean)
 
 
 class ICEMConfig(PopulationSettings):
@@ -63,6 +69,10 @@ class ICEMConfig(PopulationSettings):
     """Momentum alpha in [0, 1): mean = alpha * old mean + (1 - alpha) * elite mean, and the same for std."""
     keep_mean: bool = True
     """Replace the first fresh sample of every iteration by the current mean (paper: last iteration only)."""
+    shift_elites: bool = True
+    """Carry each plan's kept elites, shifted by the executed blocks, into the next MPC step's first
+    population (the paper always does; whatever warm_start says, which shifts the mean). A plan that
+    executes its whole horizon (receding_horizon = horizon, the project's protocol) carries nothing."""
 
     @model_validator(mode="after")
     def _check(self) -> "ICEMConfig":
@@ -101,13 +111,16 @@ class ICEMConfig(PopulationSettings):
 def icem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: ICEMConfig, *,
          snapshot_iters: Sequence[int] = (), device: torch.device | str = "cpu",
          project: Callable[[torch.Tensor], torch.Tensor] | None = None,
-         init_mean: torch.Tensor | None = None, init_elites: torch.Tensor | None = None) -> SolverResult:
+         init_mean: torch.Tensor | None = None, init_elites: torch.Tensor | None = None,
+         goal_block: torch.Tensor | None = None) -> SolverResult:
     """Minimise ``cost`` for ``len(seeds)`` requests at once with iCEM; request r samples from ``seeds[r]``.
 
-    ``init_mean`` (R, H, block_dim) is the initial proposal mean (None: zeros). ``init_elites`` (R, K, H,
-    block_dim), cheapest first, are elites carried from the previous MPC step and already shifted by the
-    caller; the first ``cfg.kept_elites`` of them join iteration 0's population. The plan is the cheapest
-    candidate of the last iteration; snapshots hold copies of the populations of the asked iterations.
+    ``init_mean`` (R, H, block_dim) is the initial proposal mean (None: zeros, or the goal plan of a goal
+    start from ``goal_block`` (R, block_dim)). ``init_elites`` (R, K, H', block_dim), 1 <= H' <= H,
+    cheapest first, are elites carried from the previous MPC step, already shifted by the caller; the
+    first ``cfg.kept_elites`` of them join iteration 0's population, blocks H'.. drawn from iteration 0's
+    proposal (module doc). The plan is the cheapest candidate of the last iteration; snapshots hold
+    copies of the populations of the asked iterations.
     """
     if len(seeds) == 0:
         raise ValueError("icem needs at least one request")
@@ -115,14 +128,21 @@ def icem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: ICEMConfig, *,
     iters = set(check_snapshot_rounds(snapshot_iters, cfg.iterations))
     r, h = len(seeds), cfg.horizon
     generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
-    mean = start_mean(init_mean, (r, h, block_dim), device)
+    goal = goal_candidate(cfg, goal_block, (r, h, block_dim), device)
+    mean = start_mean(init_mean, (r, h, block_dim), device, goal)
     std = torch.full((r, h, block_dim), float(cfg.var_scale), dtype=torch.float32, device=device)
     if init_elites is None:
         carried = torch.zeros(r, 0, h, block_dim, dtype=torch.float32, device=device)
-    elif init_elites.dim() != 4 or (init_elites.shape[0], *init_elites.shape[2:]) != (r, h, block_dim):
-        raise ValueError(f"init_elites has shape {tuple(init_elites.shape)}, expected {(r, 'K', h, block_dim)}")
+    elif (init_elites.dim() != 4 or (init_elites.shape[0], init_elites.shape[3]) != (r, block_dim)
+          or not 1 <= init_elites.shape[2] <= h):
+        raise ValueError(f"init_elites has shape {tuple(init_elites.shape)}, expected {(r, 'K', f'1..{h}', block_dim)}")
     else:
         carried = init_elites[:, :cfg.kept_elites].detach().to(device=device, dtype=torch.float32)
+        kept = carried.shape[2]
+        if kept < h:  # the shifted-out end: new samples of iteration 0's proposal
+            eps = gaussian_noise(generators, carried.shape[1], h, block_dim, device, cfg.noise_beta)
+            tail = (mean[:, None] + std[:, None] * eps)[:, :, kept:]
+            carried = torch.cat([carried, tail], dim=2)
     snapshots: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
     elites = elite_costs = None
     for it in range(cfg.iterations):
@@ -131,6 +151,8 @@ def icem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: ICEMConfig, *,
         candidates = mean[:, None] + std[:, None] * eps
         if cfg.keep_mean:
             candidates[:, 0] = mean
+        if goal is not None:
+            candidates[:, -1] = goal
         candidates = torch.cat([candidates, carried], dim=1)
         if project is not None:
             candidates = project(candidates)

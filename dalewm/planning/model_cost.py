@@ -9,6 +9,9 @@ plan, are bit-identical. On a CPU that costs nothing: one request is already up 
 one request per call planned as fast as or faster than one call for 20-50 requests (whose larger
 activations fall out of cache). On a GPU one call for all requests is what fills the device; results
 are then reproducible for a fixed batch only.
+
+``goal_blocks`` is the goal-head start's guess (``SolverSettings.goal_start``): the DA-LeWM goal-action
+head h_goal([z_t, z_g]), evaluated in the same groups so that it is batch-invariant too.
 """
 
 from __future__ import annotations
@@ -63,3 +66,35 @@ def goal_cost(model: WorldModel, context: torch.Tensor, goal: torch.Tensor,
         return torch.cat(parts)
 
     return cost
+
+
+GOAL_HEAD = "goal"
+"""The goal-action head's name among a trained model's heads (``dalewm.model.config.HEAD_NAMES``)."""
+
+
+def goal_head(model: WorldModel) -> torch.nn.Module | None:
+    """The goal-action head h_goal of a learned model trained with one (``dalewm`` and ``all_heads``), else None
+    (LeWM and the other variants, the oracle, any model that is not a ``LatentWorldModel``): the planner's
+    ``LatentWorldModel`` holds the trained module as ``model.model``, whose ``heads`` are its variant's."""
+    heads = getattr(getattr(model, "model", None), "heads", None)
+    if not isinstance(heads, torch.nn.ModuleDict) or GOAL_HEAD not in heads:
+        return None
+    return heads[GOAL_HEAD]
+
+
+def goal_blocks(model: WorldModel, start: torch.Tensor, goal: torch.Tensor, per_call: int | None) -> torch.Tensor:
+    """(R, block_dim) float32: h_goal([z_t, z_g]) for start and goal latents (R, D), in groups of ``per_call``.
+
+    The head was trained on the z-scored action blocks of ``ClipDataset`` (the checkpoint's action statistics,
+    5 raw actions per block, raw dimension fastest), which is exactly the planner's block space, so its
+    output needs no rescaling; it is not bounded, so the planner still projects it onto the action box.
+    ValueError for a model without a goal head.
+    """
+    head = goal_head(model)
+    if head is None:
+        raise ValueError(f"goal_start needs a goal-action head (a dalewm or all_heads checkpoint); this "
+                         f"{type(model).__name__} has none")
+    start, goal = start.to(model.device), goal.to(model.device)
+    with torch.no_grad():
+        return torch.cat([head(torch.cat([start[g], goal[g]], dim=-1)).float()
+                          for g in _groups(start.shape[0], per_call)])

@@ -14,7 +14,6 @@ A spec is data, so a restarted model server rebuilds the same models from the sa
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 from dalewm.data.normalization import NormStats
 from dalewm.errors import InputError
@@ -87,7 +86,7 @@ def model_info(spec: dict, where: str = "model") -> ModelInfo:
     if spec["kind"] == "checkpoint":
         from dalewm.model.checkpoint import load_checkpoint
 
-        return _checkpoint_info(load_checkpoint(Path(spec["path"])))
+        return _checkpoint_info(load_checkpoint(spec["path"]))
     if spec["kind"] == "oracle":
         return _oracle_info(spec, where)[1]
     return _instance_info(spec)
@@ -99,7 +98,7 @@ def load_world_model(spec: dict, device="cpu", where: str = "model") -> tuple[Wo
     if spec["kind"] == "checkpoint":
         from dalewm.model.checkpoint import load_checkpoint
 
-        ckpt = load_checkpoint(Path(spec["path"]))
+        ckpt = load_checkpoint(spec["path"])
         return ckpt.world_model(device), _checkpoint_info(ckpt)
     if spec["kind"] == "oracle":
         from dalewm.planning.oracle import OracleWorldModel

@@ -17,6 +17,13 @@ episode's course does not depend on which worker runs it or with which other epi
 Warm starts (``warm_start``, off by default: the paper plans every step from scratch): each replan's
 proposal starts at the previous plan shifted by the executed blocks, the blocks beyond it at 0 (the
 prior's mean), for every solver alike.
+
+Shifted elites (iCEM's ``shift_elites``, on by default as in Pinneri et al. 2020): each replan's first
+population also holds the previous plan's ``kept_elites`` cheapest elites shifted the same way
+(``shifted_elites``), their new end drawn by the solver. It is a setting of the solver, not of
+``warm_start``: the elites are iCEM's own state, and the DA-LeWM paper's protocol (replan from
+scratch) concerns the CEM it used. With the project's protocol (receding_horizon = horizon) a plan
+executes every block it has, so nothing is carried and iCEM plans as before.
 """
 
 from __future__ import annotations
@@ -91,12 +98,23 @@ def shifted_plan(plan: np.ndarray, executed: int) -> np.ndarray:
     return out
 
 
+def shifted_elites(elites: np.ndarray, executed: int, keep: int) -> np.ndarray | None:
+    """The elites a replan carries: the ``keep`` cheapest of ``elites`` (E, H, block_dim, cheapest first)
+    without their first ``executed`` blocks, (K, H - executed, block_dim) float32 (the solver draws the
+    missing end); None when nothing is left to carry (``keep`` 0, or every block executed)."""
+    elites = np.asarray(elites, dtype=np.float32)
+    if keep < 1 or executed >= elites.shape[1]:
+        return None
+    return elites[:keep, executed:].copy()
+
+
 def run_episodes(task, episodes: Sequence[EpisodeSpec], normalizer: ActionNormalizer, solver: SolverConfig,
                  planner: Planner, budget: int = BUDGET,
                  on_done: Callable[[EpisodeResult], None] | None = None, *,
                  warm_start: bool = False) -> list[EpisodeResult]:
     """Run ``episodes`` in lock-step on ``task`` with plans from ``planner`` made by ``solver``; results in
-    input order. ``warm_start``: every replan starts from the previous plan, shifted (module doc)."""
+    input order. ``warm_start``: every replan starts from the previous plan, shifted; an iCEM with
+    ``shift_elites`` also carries its shifted elites (module doc)."""
     if budget < 1:
         raise ValueError(f"budget must be a positive number of raw steps, got {budget}")
     n = len(episodes)
@@ -107,6 +125,8 @@ def run_episodes(task, episodes: Sequence[EpisodeSpec], normalizer: ActionNormal
     plans = [0] * n
     solved_at = [-1] * n
     previous: list[np.ndarray | None] = [None] * n
+    carried: list[np.ndarray | None] = [None] * n   # shifted elites of the last plan (iCEM's shift_elites)
+    carry = bool(getattr(solver, "shift_elites", False))
     results: list[EpisodeResult | None] = [None] * n
 
     def finish(i: int) -> None:
@@ -127,7 +147,7 @@ def run_episodes(task, episodes: Sequence[EpisodeSpec], normalizer: ActionNormal
             init = shifted_plan(previous[i], solver.receding_horizon) if previous[i] is not None else None
             requests.append(PlanRequest(start=start, goal=goal_obs[i], solver=solver, normalizer=normalizer,
                                         seed=plan_seed(episodes[i].eval_seed, episodes[i].episode, plans[i]),
-                                        init_mean=init))
+                                        init_mean=init, init_elites=carried[i]))
         answers = planner(requests)
         if len(answers) != len(requests):
             raise RuntimeError(f"planner answered {len(answers)} of {len(requests)} requests")
@@ -136,6 +156,8 @@ def run_episodes(task, episodes: Sequence[EpisodeSpec], normalizer: ActionNormal
             plans[i] += 1
             if warm_start:
                 previous[i] = np.asarray(answer.plan, dtype=np.float32)
+            if carry:
+                carried[i] = shifted_elites(answer.elites, solver.receding_horizon, solver.kept_elites)
             raw = normalizer.to_raw(np.asarray(answer.plan, dtype=np.float64)[:solver.receding_horizon])
             task.set_state(states[i])
             for action in raw[:budget - steps[i]]:

@@ -12,7 +12,9 @@ over the samples (subtracting the minimum only keeps the exponentials finite), w
 (NaN, inf) get weight 0 and a request with no finite cost keeps its mean; mean = sum of weights times
 candidates. The std stays ``noise_sigma`` throughout, as in classic MPPI (the sampling noise is the
 control noise, not a fitted quantity). The plan is the final mean. ``elites`` only sizes the returned
-cheapest candidates of the last iteration (diagnostics); it plays no part in the update.
+cheapest candidates of the last iteration (diagnostics); it plays no part in the update. With
+``goal_start`` the goal plan (``dalewm.planning.solver``) is the initial mean (unless a warm start gives
+one) and the last sample of every iteration.
 
 The conventions are ``cem``'s: NaN costs rank last among the returned elites, every candidate is
 projected before it is scored when ``project`` is given (the mean is then a weighted average of
@@ -31,7 +33,8 @@ import torch
 from pydantic import ConfigDict, model_validator
 
 from dalewm.planning.solver import (CostFn, PopulationSettings, SolverResult, cheapest, check_positive_finite,
-                                    check_snapshot_rounds, gaussian_noise, kind_required, score, start_mean)
+                                    check_snapshot_rounds, gaussian_noise, goal_candidate, kind_required, score,
+                                    start_mean)
 
 
 class MPPIConfig(PopulationSettings):
@@ -58,10 +61,11 @@ class MPPIConfig(PopulationSettings):
 def mppi(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: MPPIConfig, *,
          snapshot_iters: Sequence[int] = (), device: torch.device | str = "cpu",
          project: Callable[[torch.Tensor], torch.Tensor] | None = None,
-         init_mean: torch.Tensor | None = None) -> SolverResult:
+         init_mean: torch.Tensor | None = None, goal_block: torch.Tensor | None = None) -> SolverResult:
     """Minimise ``cost`` for ``len(seeds)`` requests at once with MPPI; request r samples from ``seeds[r]``.
 
-    ``init_mean`` (R, H, block_dim) is the initial mean (None: zeros). The plan is the final weighted mean;
+    ``init_mean`` (R, H, block_dim) is the initial mean (None: zeros, or the goal plan of a goal start
+    from ``goal_block`` (R, block_dim)). The plan is the final weighted mean;
     elites are the ``cfg.elites`` cheapest candidates of the last iteration; snapshots hold copies of the
     populations of the asked iterations (0-based).
     """
@@ -71,13 +75,16 @@ def mppi(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: MPPIConfig, *,
     iters = set(check_snapshot_rounds(snapshot_iters, cfg.iterations))
     r, h = len(seeds), cfg.horizon
     generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
-    mean = start_mean(init_mean, (r, h, block_dim), device)
+    goal = goal_candidate(cfg, goal_block, (r, h, block_dim), device)
+    mean = start_mean(init_mean, (r, h, block_dim), device, goal)
     snapshots: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
     candidates = costs = None
     for it in range(cfg.iterations):
         candidates = mean[:, None] + cfg.noise_sigma * gaussian_noise(generators, cfg.samples, h, block_dim, device)
         if cfg.keep_mean:
             candidates[:, 0] = mean
+        if goal is not None:
+            candidates[:, -1] = goal
         if project is not None:
             candidates = project(candidates)
         costs = score(cost, candidates)

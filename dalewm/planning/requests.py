@@ -31,6 +31,9 @@ class PlanRequest:
     """solver rounds whose whole population (candidates, latent costs) comes back in the result"""
     init_mean: np.ndarray | None = None
     """(H, block_dim) z-scored: where the solver's proposal starts (a warm start); None: at 0"""
+    init_elites: np.ndarray | None = None
+    """(K, H', block_dim) z-scored, 1 <= H' <= H, cheapest first: the last plan's elites shifted by the
+    executed blocks, joining an iCEM's first population (``ICEMConfig.shift_elites``); None: none"""
     normalizer: ActionNormalizer = field(kw_only=True)
     """The decoder the plan is executed with (``task_normalizer(task, model norm)``): the action box
     every candidate is projected onto before it is scored."""
@@ -49,6 +52,16 @@ class PlanRequest:
                 raise ValueError(f"a plan request's init_mean has shape {mean.shape}, expected "
                                  f"{(self.solver.horizon, self.normalizer.block_dim)}")
             object.__setattr__(self, "init_mean", mean)
+        if self.init_elites is not None:
+            if not getattr(self.solver, "shift_elites", False):
+                raise ValueError(f"a plan request's init_elites need a solver that carries elites (icem with "
+                                 f"shift_elites); this one is {self.solver.kind}")
+            elites = np.asarray(self.init_elites, dtype=np.float32)
+            if (elites.ndim != 3 or len(elites) < 1 or elites.shape[2] != self.normalizer.block_dim
+                    or not 1 <= elites.shape[1] <= self.solver.horizon):
+                raise ValueError(f"a plan request's init_elites have shape {elites.shape}, expected "
+                                 f"(K >= 1, 1..{self.solver.horizon}, {self.normalizer.block_dim})")
+            object.__setattr__(self, "init_elites", elites)
 
 
 @dataclass

@@ -2,15 +2,25 @@
 has, and the population helpers of the sampling solvers.
 
 A solver (``dalewm.planning.solvers`` lists them) is a function
-``solve(cost, seeds, block_dim, cfg, *, snapshot_iters=(), device, project=None, init_mean=None)
--> SolverResult``. It sees only ``cost(candidates (R, S, H, block_dim)) -> (R, S)`` (lower is better), so
-any world model, or any cost at all, can be planned with; a gradient solver needs that cost to be
-differentiable. Request r draws all its randomness from its own ``torch.Generator`` seeded with
-``seeds[r]`` (on the CPU, in float32) and every step is row-wise with stable sorts, so a request's plan
-depends only on its seed and its own candidates' costs, never on the batch it shares. ``project`` maps
-candidates onto the executable action box before they are scored; ``init_mean`` (R, H, block_dim) is
-the proposal's starting mean (a warm start; zeros by default). Snapshots hold the population scored in
-the asked rounds (0-based), so the CEM-stage diagnostics work for every sampling solver.
+``solve(cost, seeds, block_dim, cfg, *, snapshot_iters=(), device, project=None, init_mean=None,
+goal_block=None) -> SolverResult``. It sees only ``cost(candidates (R, S, H, block_dim)) -> (R, S)``
+(lower is better), so any world model, or any cost at all, can be planned with; a gradient solver needs
+that cost to be differentiable. Request r draws all its randomness from its own ``torch.Generator``
+seeded with ``seeds[r]`` (on the CPU, in float32) and every step is row-wise with stable sorts, so a
+request's plan depends only on its seed and its own candidates' costs, never on the batch it shares.
+``project`` maps candidates onto the executable action box before they are scored; ``init_mean``
+(R, H, block_dim) is the proposal's starting mean (a warm start; zeros by default). Snapshots hold the
+population scored in the asked rounds (0-based), so the CEM-stage diagnostics work for every sampling
+solver.
+
+Goal-head start (``goal_start``): ``goal_block`` (R, block_dim) is a guess of the first block toward the
+goal, the DA-LeWM goal-action head's h_goal([z_t, z_g]) (``dalewm.planning.model_cost.goal_blocks``),
+already in the solver's z-scored block units and projected onto the action box. The goal plan repeats
+it over the horizon (``goal_plan``); it is the initial mean where no ``init_mean`` is given (a warm start
+keeps its mean: it is the result of a whole solve), and it replaces the last sample of every round (a
+sampling solver; in iCEM the last fresh one, before the elites it keeps) or the last restart (the
+gradient solver), so the head's guess is scored in every round and survives wherever it is cheap. With
+``goal_start`` off nothing of this runs: the solvers draw and score exactly what they did before.
 """
 
 from __future__ import annotations
@@ -21,7 +31,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import torch
-from pydantic import model_validator
+from pydantic import Field, model_validator
 
 from dalewm.config import Config
 
@@ -49,6 +59,9 @@ class SolverSettings(Config):
     """Action blocks per candidate (H); a block is 5 raw actions."""
     receding_horizon: int = 5
     """Blocks of the plan executed before replanning (MPC stride; 5 blocks = 25 raw actions)."""
+    goal_start: bool = Field(False, exclude_if=lambda on: not on)   # off, it is left out of job ids: plans are unchanged
+    """Start from the goal-action head's block: the initial proposal mean and one candidate per round;
+    DA-LeWM and all_heads checkpoints only (LeWM, the other variants and the oracle have no goal head)."""
 
     @model_validator(mode="after")
     def _check_horizon(self):
@@ -119,9 +132,41 @@ def check_snapshot_rounds(snapshot_iters: Sequence[int], rounds: int) -> tuple[i
     return iters
 
 
-def start_mean(init_mean: torch.Tensor | None, shape: tuple[int, int, int], device: torch.device) -> torch.Tensor:
-    """The initial proposal mean (R, H, block_dim) float32: ``init_mean`` (a warm start) or zeros."""
+def goal_plan(goal_block: torch.Tensor, horizon: int) -> torch.Tensor:
+    """(R, H, block_dim): the goal head's block (R, block_dim) repeated over the horizon.
+
+    Why repeated rather than followed by zeros: the cost sees only the latent after the last block, and a
+    zero block is the data's mean action (on TwoRoom, about standing still), so [g, 0, ...] moves one block
+    toward the goal and stops, while [g, g, ...] keeps the head's direction over the whole horizon, as the
+    demonstrations do between a start and a goal 5-15 raw steps ahead (the head's training targets); the
+    head is not asked about later blocks because that needs the latents it would reach.
+    """
+    return goal_block[:, None, :].expand(-1, horizon, -1).contiguous()
+
+
+def goal_candidate(cfg: SolverSettings, goal_block: torch.Tensor | None, shape: tuple[int, int, int],
+                   device: torch.device) -> torch.Tensor | None:
+    """The goal plan (R, H, block_dim) float32 on ``device`` when ``cfg.goal_start``, else None; ValueError
+    when ``goal_block`` is missing for a goal start, given without one, or of the wrong shape."""
+    if not cfg.goal_start:
+        if goal_block is not None:
+            raise ValueError(f"{type(cfg).__name__}: a goal_block was given but goal_start is off")
+        return None
+    if goal_block is None:
+        raise ValueError(f"{type(cfg).__name__}.goal_start needs the goal-action head's block (goal_block); "
+                         f"none was given")
+    if tuple(goal_block.shape) != (shape[0], shape[2]):
+        raise ValueError(f"goal_block has shape {tuple(goal_block.shape)}, expected {(shape[0], shape[2])}")
+    return goal_plan(goal_block.detach().to(device=device, dtype=torch.float32), shape[1])
+
+
+def start_mean(init_mean: torch.Tensor | None, shape: tuple[int, int, int], device: torch.device,
+               goal: torch.Tensor | None = None) -> torch.Tensor:
+    """The initial proposal mean (R, H, block_dim) float32: ``init_mean`` (a warm start), else the goal
+    plan ``goal`` (a goal-head start), else zeros."""
     if init_mean is None:
+        if goal is not None:
+            return goal.clone()
         return torch.zeros(shape, dtype=torch.float32, device=device)
     if tuple(init_mean.shape) != shape:
         raise ValueError(f"init_mean has shape {tuple(init_mean.shape)}, expected {shape}")

@@ -4,6 +4,10 @@
 the simulator as world model under the same CEM, or a model-free controller
 (``dalewm.planning.references``; no model server, the CEM options do not apply).
 
+``--goal-start`` (``SolverSettings.goal_start``) starts every plan from the checkpoint's goal-action
+head; a checkpoint without one (LeWM, no_sigreg, inverse_only), the oracle and the model-free
+references are refused before anything runs.
+
 Prints the success rate per evaluation seed and the mean and std over seeds (percent; std with
 ddof 1 over seeds), with a progress bar over episodes on stderr. Every input is checked before Ray
 starts: a bad one is one line and exit code 2.
@@ -89,8 +93,10 @@ def validate(args):
     if args.model in CONTROLLERS:
         if getattr(args, "oracle_cost", None) is not None:
             raise InputError("--oracle-cost", args.oracle_cost, "applies to --model oracle only")
+        spec = {"kind": "reference", "name": args.model}
+        _check_goal_start(evaluation, spec)
         _check_episodes(args, ds, split_episodes(ds.num_episodes, seed=args.split_seed))
-        return {"kind": "reference", "name": args.model}, evaluation
+        return spec, evaluation
     if args.checkpoint is not None:
         if not Path(args.checkpoint).is_file():
             raise InputError("--checkpoint", args.checkpoint, "no such file")
@@ -118,8 +124,28 @@ def validate(args):
         raise InputError(where, args.checkpoint or args.model, f"is a {info.task} model, not {args.task}")
     split = split_episodes(ds.num_episodes, seed=args.split_seed)
     check_compatible(info, ds, split, where)
+    _check_goal_start(evaluation, spec)
     _check_episodes(args, ds, split)
     return spec, evaluation
+
+
+def _check_goal_start(evaluation, spec: dict) -> None:
+    """An InputError when a goal-head start asks a model for the goal-action head it does not have."""
+    if not evaluation.solver.goal_start:
+        return
+    need = "a goal-head start needs a dalewm or all_heads checkpoint"
+    if spec["kind"] == "reference":
+        raise InputError("--goal-start", "", f"the {spec['name']} reference has no goal-action head; {need}")
+    if spec["kind"] == "oracle":
+        raise InputError("--goal-start", "", f"the oracle plans on the simulator, which has no goal-action head; "
+                                             f"{need}")
+    from dalewm.model.checkpoint import load_checkpoint
+    from dalewm.planning.model_cost import GOAL_HEAD
+
+    ckpt = load_checkpoint(spec["path"])
+    if GOAL_HEAD not in ckpt.weights.active_heads():
+        raise InputError("--goal-start", "", f"the checkpoint is a {ckpt.variant} model (beta {ckpt.beta:g}) without "
+                                             f"a goal-action head; {need}")
 
 
 def _check_episodes(args, ds, split) -> None:
@@ -167,7 +193,8 @@ def run(args) -> int:
         return 0
     how = ("model-free reference" if spec["kind"] == "reference"
            else f"{solver.kind} scoring {solver.candidates_per_plan} candidates per plan"
-           + (", warm-started" if evaluation.warm_start else ""))
+           + (", warm-started" if evaluation.warm_start else "")
+           + (", goal-head start" if solver.goal_start else ""))
     print(f"online success of {model} on {args.task} ({episodes} episodes per seed, budget {budget}, "
           f"{how})")
     print(f"{'eval_seed':>9}  {'success %':>9}")

@@ -33,7 +33,7 @@ def run(args) -> int:
     waiting_now = live.get("waiting", {}) if fresh else {}
     sweeps = store.sweeps()
     if not sweeps:
-        print(f"{store.root}: no sweeps yet")
+        print(f"{store.location}: no sweeps yet")
         return 0
     for s in sweeps:
         counts = {"done": 0, "failed": 0, "running": 0, "waiting": 0, "pending": 0}

@@ -16,7 +16,8 @@ DEFAULT_STORE = "runs/store"
 
 def register(sub) -> None:
     p = sub.add_parser("sweep", help="run a sweep file on Ray into the result store")
-    p.add_argument("sweep_file", metavar="SWEEP.yaml", nargs="?")
+    p.add_argument("sweep_file", metavar="SWEEP.yaml", nargs="?",
+                   help="a sweep file, or a directory whose *.yaml files run in name order (e.g. sweeps/paper)")
     p.add_argument("--schema", action="store_true",
                    help="print the JSON Schema of sweep files (for editors) and stop")
     p.add_argument("--store", default=DEFAULT_STORE, help=f"result store directory (default {DEFAULT_STORE})")
@@ -25,7 +26,7 @@ def register(sub) -> None:
     where.add_argument("--address", default=None, help="join the Ray cluster at ADDR")
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the embedded Ray (default: all cores)")
     p.add_argument("--preset", default=None, help="run at another model preset (e.g. small on CPUs)")
-    p.add_argument("--dry-run", action="store_true", help="print the job table and stop")
+    p.add_argument("--dry-run", action="store_true", help="print the job table and its cost estimate and stop")
     p.add_argument("--wait", action="store_true",
                    help="if another orchestrator is writing the store, wait for it to finish instead of exiting 2")
     p.add_argument("--replace", action="store_true",
@@ -40,8 +41,14 @@ def job_table(graph, store_dir: str) -> str:
     from orchestrator.store import ResultStore
 
     records = {}
-    if (Path(store_dir) / "zarr.json").exists():
-        records = ResultStore(store_dir).records()
+    from dalewm.object_storage import is_remote
+
+    if is_remote(store_dir) or (Path(store_dir) / "zarr.json").exists():
+        try:
+            records = ResultStore(store_dir).records()
+        except InputError:
+            if not is_remote(store_dir):
+                raise   # a remote store not made yet: every job is to run
     lines = [f"{'kind':<9}  {'job id':<26}  {'state':<7}  label"]
     for job in graph.jobs:
         rec = records.get(job.id)
@@ -57,15 +64,32 @@ def check_name(graph, store, replace: bool, where: str) -> None:
     definition per name, so running this one would hide the other's results."""
     current = store.current_sweep_id(graph.sweep.name)
     if current is not None and current != graph.sweep_id() and not replace:
-        raise InputError(where, "name", f"{graph.sweep.name!r} already names sweep {current} in {store.root}, "
+        raise InputError(where, "name", f"{graph.sweep.name!r} already names sweep {current} in {store.location}, "
                                         f"not this definition ({graph.sweep_id()}); pass --replace to make this "
                                         f"one the current {graph.sweep.name!r}, or rename it")
 
 
-def _claim(lock, graph, store, args) -> None:
-    """Become the store's one writer (or wait, or exit 2 naming the writer), then check the sweep's name."""
+def _claim(lock, runs, store, args) -> None:
+    """Become the store's one writer (or wait, or exit 2 naming the writer), then check every sweep's name
+    (a remote store's working copy is brought up to date first: another writer may have finished meanwhile)."""
     lock.acquire()
-    check_name(graph, store, args.replace, str(args.sweep_file))
+    store.refresh()
+    for path, _, graph in runs:
+        check_name(graph, store, args.replace, str(path))
+
+
+def sweep_files(path: str) -> list:
+    """The sweep files ``path`` names: itself, or a directory's ``*.yaml`` in name order (one command
+    runs a set such as ``sweeps/paper/``)."""
+    from pathlib import Path
+
+    p = Path(path)
+    if not p.is_dir():
+        return [p]
+    files = sorted(p.glob("*.yaml"))
+    if not files:
+        raise InputError(str(p), "", "a directory without sweep files (*.yaml)")
+    return files
 
 
 def execute(graph, store, ray, definition: dict, source: str, stream=None, halt=None):
@@ -96,8 +120,8 @@ def execute(graph, store, ray, definition: dict, source: str, stream=None, halt=
 def run(args) -> int:
     import json
 
-    from orchestrator.job_graph import JobKind, expand
-    from orchestrator.store import JobState, ResultStore
+    from orchestrator.job_graph import expand
+    from orchestrator.store import ResultStore
     from orchestrator.sweep import load_sweep, sweep_json_schema
 
     if args.schema:
@@ -109,33 +133,54 @@ def run(args) -> int:
         raise InputError("--num-cpus", str(args.num_cpus), "must be at least 1")
     if args.address and args.num_cpus is not None:
         raise InputError("--num-cpus", str(args.num_cpus), "only applies to the embedded (--local) Ray")
-    sweep = load_sweep(args.sweep_file, preset_override=args.preset)
-    graph = expand(sweep)
+    runs = [(path, sweep, expand(sweep)) for path in sweep_files(args.sweep_file)
+            for sweep in [load_sweep(path, preset_override=args.preset)]]
+    names = [graph.sweep.name for _, _, graph in runs]
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise InputError(str(args.sweep_file), "name", f"two sweep files are named {dup!r}")
     if args.dry_run:
-        print(job_table(graph, args.store))
+        from orchestrator.cost_estimate import estimate, render
+
+        for _, _, graph in runs:
+            print(job_table(graph, args.store))
+        # a summary, like a run's: stdout stays the job tables; jobs that several files name count once
+        sys.stderr.write(render(estimate([graph for _, _, graph in runs])) + "\n")
         return 0
     store = ResultStore(args.store, writable=True)  # refuses a foreign / incompatible / unwritable store
-    from orchestrator.store_lock import StoreLock
+    from orchestrator.store_lock import lock_for
     from workers.runtime import describe_cluster, init_ray
 
-    lock = StoreLock(store.root, wait=args.wait)
+    lock = lock_for(store, wait=args.wait)
+    summaries = []
     try:
-        if store.root.is_dir():  # an existing store: refuse a second writer or a taken name before starting Ray
-            _claim(lock, graph, store, args)
+        if store.url is not None or store.root.is_dir():  # an existing store: refuse a second writer or a taken
+            _claim(lock, runs, store, args)               # name before starting Ray
         ray = init_ray(num_cpus=args.num_cpus, address=args.address)  # an unreachable --address: exit 2, nothing written
         sys.stderr.write(f"orchestrator: {describe_cluster(args.address)}\n")
         if not lock.held:  # a new store: its directory is made only once Ray answered
-            _claim(lock, graph, store, args)
+            _claim(lock, runs, store, args)
         store.create()
         removed = [str(p.relative_to(store.root)) for p in store.remove_leftovers()]
         if removed:
             more = f" and {len(removed) - 3} more" if len(removed) > 3 else ""
             sys.stderr.write(f"orchestrator: removed {len(removed)} leftovers of dead runs from {store.root}: "
                              f"{', '.join(sorted(removed)[:3])}{more}\n")
-        summary = execute(graph, store, ray, sweep.to_dict(), str(args.sweep_file), halt=lambda: lock.lost)
+        for path, sweep, graph in runs:   # in file order: a later file reuses the jobs an earlier one ran
+            summaries.append((graph, execute(graph, store, ray, sweep.to_dict(), str(path), halt=lambda: lock.lost)))
+            if summaries[-1][1].halted:
+                break
     finally:
         lock.release()
+    for graph, summary in summaries:
+        _print_summary(graph, summary, store)
+    return max(summary.exit_code for _, summary in summaries)
+
+
+def _print_summary(graph, summary, store) -> None:
+    from orchestrator.job_graph import JobKind
     from orchestrator.status_view import summary_text
+    from orchestrator.store import JobState
 
     sys.stderr.write(summary_text(graph, summary) + "\n")
     if summary.halted:
@@ -150,6 +195,5 @@ def run(args) -> int:
         report = (rec.get("outputs") or {}).get("report")
         if report:
             print(f"report: {store.local_paths(report)}")
-    print(f"store: {store.root} ({summary.counts().get('done', 0)} jobs run, "
+    print(f"store: {store.location} ({summary.counts().get('done', 0)} jobs run, "
           f"{summary.counts().get('skipped', 0)} reused, {len(summary.errors)} failed)")
-    return summary.exit_code

@@ -94,9 +94,11 @@ class ChaosRun:
                 continue
             present = self._present(proc)
             # the kind killed least so far (seeded tie-break), once it is there; one that does not appear
-            # within patience_s (its phase is over) is passed over for the least killed of those present
+            # within patience_s (its phase is over) is passed over for the least killed of those present.
+            # Once every kind has been killed, nothing is awaited: a long schedule must not outlast the sweep
             wanted = min(KINDS, key=lambda k: (done[k], order[k]))
-            if wanted not in present and time.monotonic() - waiting_since < self.patience_s:
+            patience = self.patience_s if min(done[k] for k in KINDS) == 0 else 0.0
+            if wanted not in present and time.monotonic() - waiting_since < patience:
                 continue
             if wanted not in present:
                 wanted = min(present, key=lambda k: (done[k], order[k]))

@@ -68,5 +68,9 @@ def test_the_store_after_kills_equals_the_undisturbed_store(cluster, tmp_path):
     assert all(r["state"] == "done" for r in records.values())
     assert sorted(p.name for p in (rough / "jobs").iterdir() if p.is_dir()) == sorted(records)
     assert not list((rough / ".staging").glob("*"))
-    assert len(sweep["runs"]) == len(chaos.outputs)
-    sys.stderr.write(f"chaos: {len(records)} records and {stages} stages equal the undisturbed run's\n")
+    # every orchestrator run that reached its jobs (its live view printed) left its history entry; one
+    # killed while it was still joining Ray or taking the lock had nothing to record yet
+    reached = sum(1 for out in chaos.outputs if "[chaos] " in out)
+    assert reached <= len(sweep["runs"]) <= len(chaos.outputs)
+    sys.stderr.write(f"chaos: {len(records)} records and {stages} stages equal the undisturbed run's; "
+                     f"{len(sweep['runs'])} of {len(chaos.outputs)} orchestrator runs reached the store\n")

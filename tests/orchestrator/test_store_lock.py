@@ -248,8 +248,10 @@ def test_the_heartbeat_beats_release_frees_the_store_and_a_lost_lock_is_noticed(
         with pytest.raises(InputError, match=f"pid {os.getpid()} on {socket.gethostname()}"):
             StoreLock(root).acquire()  # a second lock, even in this process, is a second writer
         assert lock.lost is None
-        _plant_holder(root, "elsewhere", age_s=0)  # someone took the store over
-        assert _eventually(lambda: lock.lost is not None) and "pid 4000000 on elsewhere" in lock.lost
+        # someone on a host this file lock does not reach took the store over, and beats as a holder does
+        # (one of its records may land just before our own beat rewrites the file; its next one is seen)
+        assert _eventually(lambda: (_plant_holder(root, "elsewhere", age_s=0), lock.lost is not None)[1], timeout=60)
+        assert "pid 4000000 on elsewhere" in lock.lost
     finally:
         lock.release()
     (root / HOLDER).unlink()
@@ -293,3 +295,29 @@ def test_readers_never_take_the_lock(tmp_path, capsys):
         assert json.loads((store.root / HOLDER).read_text())["token"] == holder and lock.lost is None
     finally:
         lock.release()
+
+
+def test_a_directory_of_sweep_files_runs_in_one_command_and_shared_jobs_run_once(tmp_path, capsys, fake_log):
+    """``orchestrator sweep DIR`` runs DIR's files in name order under one lock: a job that two files name
+    (the same dataset, the same training) runs once, and each sweep gets its own entry and summary."""
+    folder = tmp_path / "set"
+    folder.mkdir()
+    first, second = folder / "1-first.yaml", folder / "2-second.yaml"
+    first.write_text(yaml.safe_dump({**SWEEP, "name": "first"}))
+    second.write_text(yaml.safe_dump({**SWEEP, "name": "second", "variants": {"lewm": {}, "no_sigreg": {}}}))
+    store = tmp_path / "store"
+    assert main(["sweep", str(folder), "--store", str(store), "--dry-run"]) == 0
+    tables = capsys.readouterr()
+    assert tables.out.count(" jobs, ") == 2 and "cost estimate of these" in tables.err
+    assert main(["sweep", str(folder), "--store", str(store)]) == 0
+    out = capsys.readouterr().out
+    assert out.count(f"store: {store}") == 2
+    ran = [job for _, job in _ran(fake_log)]
+    assert len(ran) == len(set(ran)) == len(_job_ids(first) | _job_ids(second))
+    assert sorted(s["name"] for s in ResultStore(store).sweeps()) == ["first", "second"]
+    (folder / "3-again.yaml").write_text((folder / "1-first.yaml").read_text())   # a second file named "first"
+    assert main(["sweep", str(folder), "--store", str(store)]) == 2
+    assert "two sweep files are named 'first'" in capsys.readouterr().err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["sweep", str(empty), "--store", str(store)]) == 2

@@ -38,7 +38,8 @@ def refused(data, field_part: str):
     return info.value
 
 
-SHIPPED = ["beta", "variants", "cross_env", "learning_curve", "alpha", "smoke", "tworoom_cpu", "pusht_cpu"]
+SHIPPED = ["beta", "variants", "cross_env", "learning_curve", "alpha", "smoke", "tworoom_cpu", "pusht_cpu",
+           "planners_tworoom", "planners_pusht"]
 
 
 def test_the_list_of_shipped_sweep_files_is_complete():

@@ -16,10 +16,10 @@ from dalewm.training.config import TrainConfig, TrainSettings
 from orchestrator.cli import main
 from orchestrator.job_graph import CONFIG_TYPES, JobKind, expand, job_config
 from orchestrator.job_kinds import KINDS
-from orchestrator.sweep import load_sweep, parse_sweep, sweep_json_schema
+from orchestrator.sweep import load_sweep, parse_sweep
 
 ROOT = Path(__file__).resolve().parents[2]
-SWEEPS = sorted((ROOT / "sweeps").glob("*.yaml"))
+SWEEPS = sorted((ROOT / "sweeps").rglob("*.yaml"))   # sweeps/paper/ too
 BASE = {"name": "t", "task": "tworoom", "preset": "tiny", "dataset": {"episodes": 300, "max_steps": 40},
         "variants": {"lewm": {}, "dalewm": {"beta": [0.1, 0.3]}}, "train": {"epochs": 2, "checkpoints": "all"},
         "evaluate": {"episodes": 2, "seeds": [0, 1], "solver": {"samples": 16, "iterations": 2, "elites": 4}},

@@ -1,0 +1,328 @@
+"""Grids of solvers: sweep validation and expansion (one job per solver, ids of single-solver sweeps
+unchanged), the CEM-stage diagnostics' solver, solver labels as a query coordinate, ``compare`` per
+solver and against a baseline solver, the report's solver table, and the shipped planners sweeps."""
+
+from __future__ import annotations
+
+import json
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dalewm.diagnostics.config import DiagnosticsConfig
+from dalewm.errors import InputError
+from dalewm.planning.cem import CEMConfig
+from dalewm.planning.icem import ICEMConfig
+from dalewm.planning.mppi import MPPIConfig
+from dalewm.results import PerUnit, StageResult
+from orchestrator.job_graph import expand, is_reference_job, solver_labels
+from orchestrator.query import (compare, compare_solvers, filter_rows, format_compare, load_rows, parse_where,
+                                unit_samples)
+from orchestrator.report import write_report
+from orchestrator.stats import compare_table
+from orchestrator.store import DONE, JobRecord, ResultStore, now, provenance
+from orchestrator.sweep import load_sweep, parse_sweep
+from tests.orchestrator.synthetic import plan_real_stage, reference_stage, train_stage
+from tests.orchestrator.test_sweep import BASE
+
+SWEEPS = Path(__file__).resolve().parents[2] / "sweeps"
+
+CEM = {"samples": 16, "iterations": 2, "elites": 4}
+GRID = [CEM, {"kind": "icem", **CEM, "samples": 20}, {"kind": "mppi", **CEM}, {"kind": "gradient", "restarts": 4},
+        {**CEM, "goal_start": True}]
+GRID_SWEEP = {**BASE, "variants": {"lewm": {}, "dalewm": {}}, "train": {"seeds": [0], "epochs": 1},
+              "evaluate": {"episodes": 2, "seeds": [0], "solver": GRID},
+              "diagnostics": {"run": ["plan_real", "cem_stage"], "plan_real_pairs": 3, "candidates": 8, "cem_pairs": 3}}
+
+
+def _parse(data) -> object:
+    return parse_sweep(data, "t.yaml")
+
+
+def test_a_single_solver_and_a_one_entry_grid_make_the_same_jobs():
+    one = expand(_parse(BASE))
+    listed = expand(_parse({**BASE, "evaluate": {**BASE["evaluate"], "solver": [BASE["evaluate"]["solver"]]}}))
+    assert [(j.id, j.label) for j in one.jobs] == [(j.id, j.label) for j in listed.jobs]
+    for job in one.of_kind("evaluate"):  # one solver: no solver in the label, only the planners name one
+        assert job.label.endswith("evaluate")
+        assert (job.config.solver is None) == (job.config.reference in ("greedy", "random"))
+    for job in one.of_kind("diagnose"):
+        assert "solver" not in job.config.to_dict()["diagnostics"]  # a CEM's diagnose jobs keep their ids
+
+
+def test_a_grid_evaluates_each_model_with_every_solver_that_can_plan_it():
+    graph = expand(_parse(GRID_SWEEP))
+    assert len({j.id for j in graph.jobs}) == len(graph.jobs)
+    trains = {j.id: j.config.variant for j in graph.of_kind("train")}
+    evaluated: dict[str, list[str]] = {}
+    for job in graph.of_kind("evaluate"):
+        owner = job.config.reference or trains[job.config.train]
+        evaluated.setdefault(owner, []).append(job.label.rsplit("evaluate", 1)[1].strip())
+    assert evaluated == {"lewm": ["cem", "icem", "mppi", "gradient"],
+                         "dalewm": ["cem", "icem", "mppi", "gradient", "cem(goal_start)"],   # its goal-action head
+                         "oracle": ["cem", "icem", "mppi"],        # no gradient, no goal head
+                         "greedy": [""], "random": [""]}
+    # one diagnose job per sampling solver; the first also runs the diagnostics that use no solver
+    for train_id, variant in trains.items():
+        jobs = [j for j in graph.of_kind("diagnose") if j.config.train == train_id]
+        kinds = [j.config.diagnostics.cem_stage_solver.kind for j in jobs]
+        assert kinds == (["cem", "icem", "mppi"] + (["cem"] if variant == "dalewm" else []))
+        assert [j.config.run for j in jobs] == [["plan_real", "cem_stage"]] + [["cem_stage"]] * (len(jobs) - 1)
+        assert jobs[0].config.diagnostics.solver is None  # the plain CEM: today's flat sizes, today's id
+        assert jobs[1].config.diagnostics.solver == ICEMConfig(**{**CEM, "samples": 20})
+        if variant == "dalewm":
+            assert jobs[-1].config.diagnostics.solver.goal_start
+    # the CEM entry's jobs are those of a sweep with that CEM alone (minus what only the grid adds)
+    alone = expand(_parse({**GRID_SWEEP, "evaluate": {**GRID_SWEEP["evaluate"], "solver": CEM}}))
+    assert {j.id for j in alone.jobs if j.kind != "aggregate"} <= {j.id for j in graph.jobs}
+
+
+@pytest.mark.parametrize("evaluate, field, reason", [
+    ({"solver": []}, "evaluate.solver", "an empty list"),
+    ({"solver": [CEM, CEM]}, "evaluate.solver", "entry 1 repeats entry 0"),
+    ({"solver": [CEM, {"kind": "mppi", "temperature": 0}]}, "evaluate.solver[1].mppi", "temperature"),
+    ({"solver": [CEM, {"kind": "annealing"}]}, "evaluate.solver[1]", "annealing"),
+    ({"solver": [{**CEM, "goal_start": True}]}, "evaluate.solver", "the oracle has no goal-action head"),
+    ({"solver": [{"kind": "gradient"}, {**CEM, "goal_start": True}]}, "evaluate.solver", "differentiable"),
+    ({"solver": [{**CEM, "goal_start": True}], "references": ["greedy"]}, "evaluate.solver",
+     "no solver plans variant lewm"),
+])
+def test_bad_solver_grids_are_one_error_naming_the_entry(evaluate, field, reason):
+    with pytest.raises(InputError) as info:
+        _parse({**GRID_SWEEP, "evaluate": {"episodes": 2, "seeds": [0], **evaluate}})
+    assert info.value.field == field and reason in info.value.reason, info.value
+    assert "\n" not in str(info.value)
+
+
+def test_a_grid_entry_that_plans_nothing_and_cem_stage_sizes_a_solver_lacks_are_refused():
+    with pytest.raises(InputError, match=r"evaluate.solver\[1\]: plans nothing in this sweep: goal_start"):
+        _parse({**GRID_SWEEP, "variants": {"lewm": {}},
+                "evaluate": {"episodes": 2, "seeds": [0], "solver": [CEM, {**CEM, "goal_start": True}]}})
+    with pytest.raises(InputError, match="diagnostics.var_scale: cem_stage plans with evaluate.solver's mppi, which "
+                                         "has no var_scale"):
+        _parse({**GRID_SWEEP, "diagnostics": {**GRID_SWEEP["diagnostics"], "var_scale": 2.0}})
+    with pytest.raises(InputError, match="diagnostics.solver: cannot plan variant lewm"):
+        _parse({**GRID_SWEEP, "diagnostics": {**GRID_SWEEP["diagnostics"],
+                                              "solver": {"kind": "icem", "goal_start": True}}})
+
+
+def test_the_diagnostics_sizes_override_each_sampling_solver_and_a_named_solver_wins():
+    sweep = _parse({**GRID_SWEEP, "diagnostics": {**GRID_SWEEP["diagnostics"], "iterations": 4}})
+    configs = sweep.diagnose_configs({"beta": 0.0})
+    assert [c.cem_stage_solver.iterations for c in configs] == [4, 4, 4]
+    assert configs[0].solver is None and configs[0].iterations == 4 and configs[0].samples == 16
+    own = _parse({**GRID_SWEEP, "diagnostics": {**GRID_SWEEP["diagnostics"], "solver": {"kind": "mppi", **CEM}}})
+    (only,) = own.diagnose_configs({"beta": 0.1})
+    assert only.solver == MPPIConfig(**CEM)
+    no_stage = _parse({**GRID_SWEEP, "diagnostics": {**GRID_SWEEP["diagnostics"], "run": ["plan_real"]}})
+    (flat,) = no_stage.diagnose_configs({"beta": 0.1})
+    assert flat.solver is None and (flat.samples, flat.iterations, flat.elites) == (16, 2, 4)  # as before grids
+
+
+def test_a_diagnostics_solver_replaces_the_flat_cem_sizes_and_stays_out_of_old_ids():
+    assert "solver" not in DiagnosticsConfig().to_dict()
+    icem = DiagnosticsConfig(solver=ICEMConfig(samples=80, iterations=6, elites=8))
+    assert icem.to_dict()["solver"]["kind"] == "icem" and icem.resolved_mid_iteration == 3
+    assert DiagnosticsConfig.model_validate(icem.to_dict()) == icem
+    flat = DiagnosticsConfig(samples=32, iterations=4, elites=6)
+    assert flat.cem_stage_solver == CEMConfig(samples=32, iterations=4, elites=6)
+    with pytest.raises(ValueError, match="samples: sizes the CEM used when solver is None"):
+        DiagnosticsConfig(samples=32, solver=MPPIConfig())
+    with pytest.raises(ValueError, match=r"mid_iteration must be in \[0, 6\)"):
+        DiagnosticsConfig(solver=ICEMConfig(samples=80, iterations=6, elites=8), mid_iteration=6)
+
+
+def test_solver_labels_name_what_tells_the_solvers_apart():
+    configs = [CEMConfig(), CEMConfig(goal_start=True), CEMConfig(samples=100, iterations=90), ICEMConfig(),
+               MPPIConfig(temperature=0.5)]
+    labels = list(solver_labels([c.to_dict() for c in configs]).values())
+    assert labels == ["cem(samples=300,iterations=30)", "cem(goal_start,samples=300,iterations=30)",
+                      "cem(samples=100,iterations=90)", "icem", "mppi"]
+    assert list(solver_labels([CEMConfig().to_dict(), CEMConfig(goal_start=True).to_dict()]).values()) == \
+        ["cem", "cem(goal_start)"]
+    assert list(solver_labels([CEMConfig().to_dict()]).values()) == ["cem"]  # a single-solver sweep: as before
+
+
+@pytest.mark.parametrize("task", ["tworoom", "pusht"])
+def test_the_planner_sweeps_reuse_the_cpu_sweeps_jobs_at_matched_budgets(task):
+    planners, cpu = load_sweep(SWEEPS / f"planners_{task}.yaml"), load_sweep(SWEEPS / f"{task}_cpu.yaml")
+    graph, base = expand(planners), expand(cpu)
+    base_ids = {j.id for j in base.jobs}
+    assert {j.id for j in graph.jobs if j.kind in ("collect", "train")} == \
+        {j.id for j in base.jobs if j.kind in ("collect", "train")}        # the same checkpoints
+    cem = [j for j in graph.jobs if j.kind in ("evaluate", "diagnose") and j.label.endswith((" cem", "evaluate"))]
+    assert cem and {j.id for j in cem} <= base_ids                          # the CEM's results reused
+    budgets = {s.kind + ("+goal" if s.goal_start else ""): s.candidates_per_plan for s in planners.solvers}
+    assert set(budgets) == {"cem", "icem", "mppi", "gradient", "cem+goal"}
+    assert max(budgets.values()) - min(budgets.values()) <= 0.001 * max(budgets.values())
+    assert len({(s.horizon, s.receding_horizon) for s in planners.solvers}) == 1
+    oracle = [j.config.solver.kind for j in graph.of_kind("evaluate") if j.config.reference == "oracle"]
+    assert oracle == ["cem", "icem", "mppi"]
+    goal = [j for j in graph.of_kind("evaluate") if j.config.solver is not None and j.config.solver.goal_start]
+    assert goal and all(j.label.split()[1] == "dalewm" for j in goal)
+
+
+# -- a synthetic store of a two-solver grid -------------------------------------------------------------------
+
+TWO = {**BASE, "name": "grid", "variants": {"lewm": {}, "dalewm": {}}, "train": {"seeds": [0, 1, 2], "epochs": 1},
+       "evaluate": {"episodes": 6, "seeds": [0], "references": ["oracle", "greedy"],
+                    "solver": [CEM, {"kind": "mppi", **CEM}]},
+       "diagnostics": {"run": ["plan_real", "cem_stage"], "plan_real_pairs": 5, "candidates": 8, "cem_pairs": 5}}
+SOLVER_EFFECT = {"cem": 0.0, "mppi": 0.25}
+PAIRS = np.array([[0, 1, 25], [0, 3, 27], [1, 0, 24], [1, 2, 26], [2, 5, 29]])
+
+
+def _rng(*salt) -> np.random.Generator:
+    return np.random.default_rng([zlib.crc32(repr(salt).encode())])
+
+
+def _success(job, p: float, *salt) -> StageResult:
+    success = (_rng(*salt).random((len(job.config.seeds), job.config.episodes)) < p).astype(np.int8)
+    r = StageResult("evaluate")
+    r.add_array("eval_seed", ("eval_seed",), np.asarray(job.config.seeds))
+    r.add_array("success", ("eval_seed", "episode"), success)
+    r.add_metric("online_success", 100.0 * success.mean(), success.size, PerUnit("success", scale=100.0))
+    r.attrs["eval_seeds"] = list(job.config.seeds)
+    return r
+
+
+def _cem_stage(kind: str, train) -> StageResult:
+    r = StageResult("cem_stage", attrs={"diagnostic": "cem_stage", "real_cost": "paper", "stages": ["random", "mid",
+                                                                                                    "elite"]})
+    rho = np.clip(_rng(kind, train.config.variant, train.config.seed).normal(0.2 + SOLVER_EFFECT[kind], 0.1,
+                                                                             (len(PAIRS), 3)), -1, 1)
+    r.add_array("pairs", ("pair", "pair_field"), PAIRS)
+    r.add_array("spearman", ("pair", "stage"), rho)
+    r.add_array("real_distinct", ("pair", "stage"), np.full((len(PAIRS), 3), 8))
+    for j, stage in enumerate(("random", "mid", "elite")):
+        r.add_metric(f"cem_stage_spearman_{stage}", rho[:, j].mean(), len(PAIRS), PerUnit("spearman", {"stage": stage}))
+    return r
+
+
+def fill_grid(store_dir) -> ResultStore:
+    """Every job of ``TWO`` done: success and CEM-stage Spearman shifted by solver (``SOLVER_EFFECT``)."""
+    graph = expand(parse_sweep(dict(TWO), "grid.yaml"))
+    store = ResultStore(store_dir, writable=True)
+    store.create()
+    store.write_sweep(graph, TWO, "grid.yaml")
+    by = graph.by_id()
+    for job in graph.jobs:
+        stages = []
+        if job.kind == "train":
+            stages = [train_stage(job)]
+        elif job.kind == "evaluate" and job.config.reference == "greedy":
+            stages = [reference_stage(job)]
+        elif job.kind == "evaluate":
+            kind = job.config.solver.kind
+            owner = job.config.reference or by[job.config.train].config.variant
+            seed = -1 if job.config.reference else by[job.config.train].config.seed
+            stages = [_success(job, 0.4 + SOLVER_EFFECT[kind] + 0.1 * (owner == "dalewm"), kind, owner, seed)]
+        elif job.kind == "diagnose":
+            t = by[job.config.train]
+            kind = job.config.diagnostics.cem_stage_solver.kind
+            stages = ([plan_real_stage(job, t)] if "plan_real" in job.config.run else []) + [_cem_stage(kind, t)]
+        store.writer.add(JobRecord(job.id, job.kind, job.label, job.config.to_dict(), list(job.deps), DONE, now(),
+                                   now(), 0.1, provenance=provenance()), stages)
+    store.writer.flush()
+    return store
+
+
+@pytest.fixture(scope="module")
+def grid_store(tmp_path_factory):
+    return fill_grid(tmp_path_factory.mktemp("grid") / "s")
+
+
+def test_rows_carry_the_solver_of_evaluations_and_of_cem_stage_only(grid_store):
+    rows = load_rows(grid_store)
+    success = filter_rows(rows, "online_success")
+    assert {(r["variant"], r["solver"]) for r in success} == {
+        (v, s) for v in ("lewm", "dalewm", "oracle") for s in ("cem", "mppi")} | {("greedy", None)}
+    assert {r["solver"] for r in filter_rows(rows, "cem_stage_spearman_mid")} == {"cem", "mppi"}
+    assert {r["solver"] for r in filter_rows(rows, "plan_real_spearman")} == {None}
+    assert len(filter_rows(rows, "online_success", parse_where(["solver=mppi", "variant=lewm"]))) == 3
+
+
+def test_compare_pairs_variants_per_solver(grid_store):
+    rows = [r for r in compare(grid_store, "lewm", "online_success")]
+    assert sorted((r.solver, r.comparison.variant) for r in rows) == [("cem", "dalewm"), ("mppi", "dalewm")]
+    assert all(r.comparison.seeds == 3 and r.comparison.n == 3 * 6 for r in rows)
+    assert {r.to_dict()["solver"] for r in rows} == {"cem", "mppi"}
+
+
+def test_compare_solvers_pairs_the_same_episodes_and_checkpoint_against_the_baseline_solver(grid_store):
+    rows = compare_solvers(grid_store, "cem", "online_success")
+    assert sorted((r.arm, r.comparison.variant, r.comparison.baseline) for r in rows) == [
+        ("dalewm", "mppi", "cem"), ("lewm", "mppi", "cem"), ("oracle", "mppi", "cem")]
+    samples = unit_samples(grid_store, "online_success")
+    for row in rows:
+        arms = samples[("grid", "pusht", row.epoch, "online_success")][row.arm]
+        by = {s: {tuple(k for k in key if k[0] != "solver"): v for key, v in arms.items() if ("solver", s) in key}
+              for s in ("cem", "mppi")}
+        expected = compare_table(by, "cem", units="episodes")[0]
+        assert row.comparison.diff == pytest.approx(expected.diff) and row.comparison.n == expected.n
+        assert row.comparison.p_t == pytest.approx(expected.p_t)
+        assert row.to_dict()["variant"] == row.arm and row.to_dict()["solver"] == "mppi"
+    lewm = next(r for r in rows if r.arm == "lewm").comparison
+    assert (lewm.test, lewm.seeds, lewm.n) == ("across seeds", 3, 3 * 6)
+    oracle = next(r for r in rows if r.arm == "oracle").comparison
+    assert (oracle.test, oracle.n) == ("per unit", 6)                       # no training seed
+    text = format_compare(rows, "table")
+    assert "solver" in text.splitlines()[0] and "x 1 solver (mppi)" in text and "against cem" in text
+    stage = compare_solvers(grid_store, "cem", "cem_stage_spearman_mid")
+    assert {r.arm for r in stage} == {"lewm", "dalewm"} and all(r.comparison.n == 3 * 5 for r in stage)
+    assert all(r.comparison.diff == pytest.approx(SOLVER_EFFECT["mppi"], abs=0.15) for r in stage)
+    assert not compare_solvers(grid_store, "cem", "plan_real_spearman")    # it uses no solver
+
+
+def test_the_report_shows_the_solver_table_and_keeps_its_other_tables_on_the_primary_solver(grid_store, tmp_path):
+    text = write_report(grid_store, tmp_path / "r").read_text()
+    section = text.split("### Online success per solver (%)")[1].split("\n### ")[0]
+    header = next(ln for ln in section.splitlines() if ln.startswith("| task | variant |"))
+    assert header == "| task | variant | cem | mppi |"
+    names = [ln.split(" | ")[1] for ln in section.splitlines() if ln.startswith("| pusht |")]
+    assert names[:3] == ["lewm", "dalewm", "oracle (reference: ceiling)"] and "greedy (reference: floor)" not in names
+    paired = [ln for ln in section.splitlines() if ln.startswith("| pusht |") and "| mppi | " in ln]
+    assert len(paired) == 3 and all("p=" in ln for ln in paired)
+    assert "candidates scored per plan: cem 32, mppi 32" in section and "Paired against `cem`" in section
+    assert "Holm: across this table's tests of each task (pusht: 3)" in section
+    assert "| task | variant | cem | mppi |" in section.split("CEM-stage Spearman per solver")[1]
+    success = text.split("### Online success (%)")[1].split("\n### ")[0]
+    lewm = next(ln for ln in success.splitlines() if ln.startswith("| lewm |"))
+    cem = [r for r in load_rows(grid_store) if r["metric"] == "online_success" and r["variant"] == "lewm"
+           and r["solver"] == "cem"]
+    assert f"{np.mean([r['value'] for r in cem]):.1f}" in lewm               # the primary solver's success
+    assert "are under `cem`" in text.split("### Tests and Holm family")[1]
+
+
+def test_compare_cli_takes_a_baseline_solver_and_refuses_unknown_ones(grid_store, capsys):
+    from orchestrator import open_store
+    from orchestrator.cli import main
+
+    assert main(["compare", "--store", str(grid_store.root), "--baseline-solver", "cem", "--metric",
+                 "online_success", "--format", "json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert sorted((d["variant"], d["solver"], d["baseline"]) for d in data) == [
+        ("dalewm", "mppi", "cem"), ("lewm", "mppi", "cem"), ("oracle", "mppi", "cem")]
+    assert main(["compare", "--store", str(grid_store.root), "--baseline-solver", "icem"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--baseline-solver: icem: no results of this solver" in err
+    assert "solvers there: cem, mppi" in err
+    assert main(["compare", "--store", str(grid_store.root), "--baseline-solver", "cem", "--metric",
+                 "plan_real_spearman"]) == 2
+    assert "uses no solver" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:  # one baseline or the other
+        main(["compare", "--store", str(grid_store.root), "--baseline", "lewm", "--baseline-solver", "cem"])
+    assert info.value.code == 2 and "not allowed with argument" in capsys.readouterr().err
+    frame = open_store(grid_store.root).compare(baseline_solver="cem", metric="online_success")
+    assert sorted(frame["variant"]) == ["dalewm", "lewm", "oracle"] and set(frame["solver"]) == {"mppi"}
+    with pytest.raises(ValueError, match="exactly one"):
+        open_store(grid_store.root).compare("lewm", baseline_solver="cem")
+
+
+def test_references_are_planned_once_per_solver_in_a_grid():
+    graph = expand(parse_sweep(dict(TWO), "grid.yaml"))
+    refs = [j for j in graph.of_kind("evaluate") if is_reference_job(j)]
+    assert sorted((j.config.reference, j.config.solver.kind if j.config.solver else None) for j in refs) == [
+        ("greedy", None), ("oracle", "cem"), ("oracle", "mppi")]
