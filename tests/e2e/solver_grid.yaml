@@ -1,4 +1,4 @@
-# A two-solver grid at tiny size for tests/e2e/test_solver_grid.py: LeWM and DA-LeWM on TwoRoom, every
+# A two-solver grid at tiny size for tests/e2e/test_solver_grid_sweep.py: LeWM and DA-LeWM on TwoRoom, every
 # checkpoint and the oracle planned by a CEM and an iCEM that score the same 48 candidates per plan
 # (CEM 16 x 3; iCEM 20 + 16 + 12 fresh samples, no kept elites), CEM-stage Spearman with each.
 name: solver_grid
