@@ -59,7 +59,6 @@ class ChaosRun:
     kills: int
     seed: int = 0
     gap_s: tuple[float, float] = (1.0, 4.0)
-    patience_s: float = 90.0             # how long the next kind is awaited before another one present is taken
     log: list[tuple[float, str, str]] = field(default_factory=list)   # (time, kind, detail)
     outputs: list[str] = field(default_factory=list)                 # every orchestrator run's output
 
@@ -79,7 +78,7 @@ class ChaosRun:
         while it exits early); returns the kills by kind."""
         rng = random.Random(self.seed)
         done: Counter = Counter()
-        t0 = waiting_since = time.monotonic()
+        t0 = time.monotonic()
         order = {k: rng.random() for k in KINDS}
         proc = self._start()
         while sum(done.values()) < self.kills:
@@ -93,20 +92,14 @@ class ChaosRun:
                 proc = self._start()
                 continue
             present = self._present(proc)
-            # the kind killed least so far (seeded tie-break), once it is there; one that does not appear
-            # within patience_s (its phase is over) is passed over for the least killed of those present.
-            # Once every kind has been killed, nothing is awaited: a long schedule must not outlast the sweep
-            wanted = min(KINDS, key=lambda k: (done[k], order[k]))
-            patience = self.patience_s if min(done[k] for k in KINDS) == 0 else 0.0
-            if wanted not in present and time.monotonic() - waiting_since < patience:
-                continue
-            if wanted not in present:
-                wanted = min(present, key=lambda k: (done[k], order[k]))
+            # the kind killed least so far among those present now (seeded tie-break): a kind that exists
+            # only in its phase (a training task, the model server) is taken as soon as it is there, and
+            # nothing is awaited, so the schedule never outlasts the sweep
+            wanted = min(present, key=lambda k: (done[k], order[k]))
             detail = self._kill(wanted, present[wanted], proc, rng)
             if detail is None:
                 continue
             done[wanted] += 1
-            waiting_since = time.monotonic()
             order = {k: rng.random() for k in KINDS}
             self.log.append((round(time.monotonic() - t0, 1), wanted, detail))
         for _ in range(4):  # no more kills: run to the end (a job that used up its retries reruns here)
