@@ -36,6 +36,17 @@ def _collect(tmp_path_factory, task: str, policy: str, episodes: int, resolution
     return open_dataset(out)
 
 
+@pytest.fixture
+def no_ray(monkeypatch):
+    """Fails the test if the command starts Ray: bad input must be refused before."""
+    import workers.runtime
+
+    def refuse(*a, **k):
+        raise AssertionError("Ray was started for bad input")
+
+    monkeypatch.setattr(workers.runtime, "init_ray", refuse)
+
+
 @pytest.fixture(scope="session")
 def tiny_tworoom(tmp_path_factory):
     """300 expert TwoRoom episodes of at most 60 steps at 32 px: 30 held-out trajectories, enough for

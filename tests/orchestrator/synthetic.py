@@ -115,17 +115,26 @@ def cost_range_stage(train_job) -> StageResult:
     return r
 
 
+def write_jobs(store_dir, sweep: dict, source: str, stages_of) -> tuple[ResultStore, object]:
+    """Write every job of ``sweep`` as done with the stages ``stages_of(job, by_id)`` returns."""
+    graph = expand(parse_sweep(dict(sweep), source))
+    store = ResultStore(store_dir, writable=True)
+    store.create()
+    store.write_sweep(graph, sweep, source)
+    by = graph.by_id()
+    for job in graph.jobs:
+        store.writer.add(JobRecord(job.id, job.kind, job.label, job.config.to_dict(), list(job.deps), DONE, now(), now(), 0.1,
+                            provenance=provenance()), stages_of(job, by))
+    store.writer.flush()
+    return store, graph
+
+
 def fill(store_dir, undefined_in_lewm: int | None = None, sweep: dict = SWEEP,
          pose: bool = False, extra=None) -> tuple[ResultStore, object]:
     """Write every job of the synthetic sweep as done, with the stages above; with ``pose`` a diagnose
     job also stores plan_real.pose and margin / margin.pose (PushT's second real cost); ``extra(job,
     train_job)`` returns more stages for every diagnose job."""
-    graph = expand(parse_sweep(dict(sweep), "synth.yaml"))
-    store = ResultStore(store_dir, writable=True)
-    store.create()
-    store.write_sweep(graph, sweep, "synth.yaml")
-    by = graph.by_id()
-    for job in graph.jobs:
+    def stages_of(job, by):
         stages = []
         if job.kind == "train":
             stages = [train_stage(job)]
@@ -141,7 +150,6 @@ def fill(store_dir, undefined_in_lewm: int | None = None, sweep: dict = SWEEP,
                 stages += [plan_real_stage(job, t, real_cost="pose"), margin_stage(job, t),
                            margin_stage(job, t, "pose")]
             stages += list(extra(job, t)) if extra else []
-        store.writer.add(JobRecord(job.id, job.kind, job.label, job.config.to_dict(), list(job.deps), DONE, now(), now(), 0.1,
-                            provenance=provenance()), stages)
-    store.writer.flush()
-    return store, graph
+        return stages
+
+    return write_jobs(store_dir, sweep, "synth.yaml", stages_of)

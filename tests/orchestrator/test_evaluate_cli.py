@@ -59,17 +59,6 @@ def test_checkpoint_evaluation_runs(ray_session, tiny_tworoom, tmp_path, capsys)
     assert json.loads(capsys.readouterr().out)["n"] == 2
 
 
-@pytest.fixture
-def no_ray(monkeypatch):
-    """Fails the test if the command starts Ray: bad input must be refused before."""
-    import workers.runtime
-
-    def refuse(*a, **k):
-        raise AssertionError("Ray was started for bad input")
-
-    monkeypatch.setattr(workers.runtime, "init_ray", refuse)
-
-
 def _bad(capsys, argv) -> str:
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 
-import pytest
 
 from orchestrator.cli import main
 
@@ -20,17 +19,6 @@ def _checkpoint(tmp_path, ds, variant: str):
     return save_checkpoint(tmp_path / f"{variant}.ckpt", LeWorldModel(PRESETS["tiny"], 2, VARIANTS[variant]),
                            preset="tiny", variant=variant, norm=ds.norm_stats(split.train), dataset=ds.identity(),
                            task="tworoom", epoch=1, global_step=1, train={"seed": 0}, split=split.to_dict())
-
-
-@pytest.fixture
-def no_ray(monkeypatch):
-    """Fails the test if the command starts Ray: bad input must be refused before."""
-    import workers.runtime
-
-    def refuse(*a, **k):
-        raise AssertionError("Ray was started for bad input")
-
-    monkeypatch.setattr(workers.runtime, "init_ray", refuse)
 
 
 def _bad(capsys, argv) -> str:

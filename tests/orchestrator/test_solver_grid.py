@@ -22,9 +22,9 @@ from orchestrator.query import (compare, compare_solvers, filter_rows, format_co
                                 unit_samples)
 from orchestrator.report import write_report
 from orchestrator.stats import compare_table
-from orchestrator.store import DONE, JobRecord, ResultStore, now, provenance
+from orchestrator.store import ResultStore
 from orchestrator.sweep import load_sweep, parse_sweep
-from tests.orchestrator.synthetic import plan_real_stage, reference_stage, train_stage
+from tests.orchestrator.synthetic import plan_real_stage, reference_stage, train_stage, write_jobs
 from tests.orchestrator.test_sweep import BASE
 
 SWEEPS = Path(__file__).resolve().parents[2] / "sweeps"
@@ -203,30 +203,23 @@ def _cem_stage(kind: str, train) -> StageResult:
 
 def fill_grid(store_dir) -> ResultStore:
     """Every job of ``TWO`` done: success and CEM-stage Spearman shifted by solver (``SOLVER_EFFECT``)."""
-    graph = expand(parse_sweep(dict(TWO), "grid.yaml"))
-    store = ResultStore(store_dir, writable=True)
-    store.create()
-    store.write_sweep(graph, TWO, "grid.yaml")
-    by = graph.by_id()
-    for job in graph.jobs:
-        stages = []
+    def stages_of(job, by):
         if job.kind == "train":
-            stages = [train_stage(job)]
-        elif job.kind == "evaluate" and job.config.reference == "greedy":
-            stages = [reference_stage(job)]
-        elif job.kind == "evaluate":
+            return [train_stage(job)]
+        if job.kind == "evaluate" and job.config.reference == "greedy":
+            return [reference_stage(job)]
+        if job.kind == "evaluate":
             kind = job.config.solver.kind
             owner = job.config.reference or by[job.config.train].config.variant
             seed = -1 if job.config.reference else by[job.config.train].config.seed
-            stages = [_success(job, 0.4 + SOLVER_EFFECT[kind] + 0.1 * (owner == "dalewm"), kind, owner, seed)]
-        elif job.kind == "diagnose":
+            return [_success(job, 0.4 + SOLVER_EFFECT[kind] + 0.1 * (owner == "dalewm"), kind, owner, seed)]
+        if job.kind == "diagnose":
             t = by[job.config.train]
             kind = job.config.diagnostics.cem_stage_solver.kind
-            stages = ([plan_real_stage(job, t)] if "plan_real" in job.config.run else []) + [_cem_stage(kind, t)]
-        store.writer.add(JobRecord(job.id, job.kind, job.label, job.config.to_dict(), list(job.deps), DONE, now(),
-                                   now(), 0.1, provenance=provenance()), stages)
-    store.writer.flush()
-    return store
+            return ([plan_real_stage(job, t)] if "plan_real" in job.config.run else []) + [_cem_stage(kind, t)]
+        return []
+
+    return write_jobs(store_dir, TWO, "grid.yaml", stages_of)[0]
 
 
 @pytest.fixture(scope="module")
