@@ -24,6 +24,7 @@ from tests.e2e.sweep_runs import finish, kill_group, start_sweep
 TITLES = {"sim_worker": ("ray::SimWorker", "ray::_collect_chunk"), "model_server": ("ray::ModelServer",),
           "train_task": ("ray::train_job",)}
 KINDS = ("orchestrator", "sim_worker", "model_server", "train_task", "node")
+DISRUPTIVE = ("orchestrator", "node")  # kills that stop every running job
 
 
 def cluster_workers(gcs_address: str) -> dict[str, list[psutil.Process]]:
@@ -73,6 +74,17 @@ class ChaosRun:
             present["node"] = [n for n in self.cluster.worker_nodes]
         return present
 
+    def _progress(self) -> int:
+        """How many jobs the store holds as done (0 before it exists)."""
+        from orchestrator.store import ResultStore
+
+        if not (self.store / "jobs").is_dir():
+            return 0
+        try:
+            return sum(r["state"] == "done" for r in ResultStore(self.store).records().values())
+        except (OSError, ValueError):  # a record being renamed into place: the next look counts it
+            return 0
+
     def run(self, timeout_s: float = 1500) -> Counter:
         """Kill until ``kills`` kills happened, then let the sweep finish (re-running the orchestrator
         while it exits early); returns the kills by kind."""
@@ -80,6 +92,7 @@ class ChaosRun:
         done: Counter = Counter()
         t0 = time.monotonic()
         order = {k: rng.random() for k in KINDS}
+        killed_at: dict[str, int] = {}  # kind (or "disruptive") -> finished jobs when it was last killed
         proc = self._start()
         while sum(done.values()) < self.kills:
             assert time.monotonic() - t0 < timeout_s, f"{sum(done.values())} of {self.kills} kills in {timeout_s} s"
@@ -91,15 +104,22 @@ class ChaosRun:
                                          "make it longer or the gaps shorter")
                 proc = self._start()
                 continue
-            present = self._present(proc)
-            # the kind killed least so far among those present now (seeded tie-break): a kind that exists
-            # only in its phase (a training task, the model server) is taken as soon as it is there, and
-            # nothing is awaited, so the schedule never outlasts the sweep
+            progress = self._progress()
+            # a kind may be killed again only after a job finished since its last kill (the orchestrator
+            # and the node, which interrupt everything, share one such turn): the sweep keeps moving
+            # through its phases, so the kinds that live in one phase only (a training task, the model
+            # server) are there to be killed, yet nothing waits for a kind that is not
+            present = {k: v for k, v in self._present(proc).items()
+                       if progress > killed_at.get("disruptive" if k in DISRUPTIVE else k, -1)}
+            if not present:
+                continue
+            # of those, the kind killed least so far (seeded tie-break)
             wanted = min(present, key=lambda k: (done[k], order[k]))
             detail = self._kill(wanted, present[wanted], proc, rng)
             if detail is None:
                 continue
             done[wanted] += 1
+            killed_at["disruptive" if wanted in DISRUPTIVE else wanted] = progress
             order = {k: rng.random() for k in KINDS}
             self.log.append((round(time.monotonic() - t0, 1), wanted, detail))
         for _ in range(4):  # no more kills: run to the end (a job that used up its retries reruns here)

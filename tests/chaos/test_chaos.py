@@ -2,7 +2,8 @@
 training tasks, a worker node of the test cluster) ends with the store of an undisturbed run: the
 same jobs, each recorded once, every metric and array bit for bit.
 
-``make test`` runs 5 kills; ``make chaos`` runs ``CHAOS_KILLS`` (20 there) and prints the kills by kind.
+``make test`` runs 5 kills; ``make chaos`` runs ``CHAOS_KILLS`` (20 there), prints the kills by kind and
+requires every kind among them.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import sys
 import pytest
 import yaml
 
-from tests.chaos.chaos import ChaosRun
+from tests.chaos.chaos import KINDS, ChaosRun
 from tests.e2e.sweep_runs import FAST_NODE_DEATH, assert_same_numbers, finish, start_sweep
 
 KILLS = int(os.environ.get("CHAOS_KILLS", "5"))
@@ -22,7 +23,8 @@ SWEEP = {
     "name": "chaos", "task": "tworoom", "preset": "tiny",
     "dataset": {"episodes": 40, "max_steps": 50},
     "variants": {"lewm": {}, "dalewm": {}},
-    "train": {"seeds": [0], "epochs": 2, "max_steps_per_epoch": 20, "max_val_steps": 1},
+    # a training seed per 7 kills keeps the sweep long enough for the schedule (9 jobs for 5 kills, 21 for 20)
+    "train": {"seeds": list(range(-(-KILLS // 7))), "epochs": 2, "max_steps_per_epoch": 20, "max_val_steps": 1},
     "evaluate": {"episodes": 2, "seeds": [0, 1], "budget": 30, "references": ["random"],
                  "solver": {"samples": 16, "iterations": 2, "elites": 4}},
     "diagnostics": {"run": ["plan_real"], "plan_real_pairs": 3, "candidates": 8},
@@ -59,6 +61,8 @@ def test_the_store_after_kills_equals_the_undisturbed_store(cluster, tmp_path):
                f"{len(chaos.outputs)} orchestrator runs")
     sys.stderr.write(summary + "\n" + "\n".join(f"  {t:7.1f}s {k:<12} {d}" for t, k, d in chaos.log) + "\n")
     assert sum(kills.values()) >= KILLS
+    if KILLS >= 2 * len(KINDS):  # a long schedule reaches every kind, the one-phase ones included
+        assert set(kills) == set(KINDS), summary
 
     stages = assert_same_numbers(calm, rough)
     store = ResultStore(rough)
