@@ -1,0 +1,145 @@
+"""Planning time per solver at a matched budget: seconds per plan and candidates scored per second.
+
+The solvers and their budgets are the ones a planners sweep declares (``--sweep``, default
+``sweeps/planners_tworoom.yaml``: CEM, iCEM, MPPI and the gradient solver at 9,000 candidates per plan,
+and CEM started from the goal-action head), read from the file, so the benchmark times exactly what
+the sweep evaluates. The model is an untrained DA-LeWM of the sweep's preset (weights do not change the
+work; DA-LeWM so that the goal-head start has its head) with PyTorch's default initialisation of its
+modulations, planning one request per model call as the CPU planner does.
+
+Every round plans ``--requests`` seeded requests (random 64 px frames, 2-D actions) with each solver in
+turn, so every solver sees the same machine load; CEM is the baseline and each solver's time is given
+as a ratio to CEM's in the same round (median over rounds), per wall second and per CPU second of this
+process. The gradient solver scores as many candidates as CEM but adds one backward pass through the
+predictor per update, which is what its ratio shows.
+
+Run: ``python bench/bench_solvers.py`` (2 threads, 3 rounds of 2 requests: a few minutes on 2 cores),
+``--json F`` writes the figures; ``--iterations N`` shortens every solver to N rounds (the tests).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--sweep", type=Path, default=ROOT / "sweeps" / "planners_tworoom.yaml")
+    p.add_argument("--preset", default=None, help="model preset (default: the sweep's)")
+    p.add_argument("--requests", type=int, default=2, help="requests planned per solver and round")
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--iterations", type=int, default=None,
+                   help="shorten every solver to this many rounds (iterations / steps); default: the sweep's")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--json", type=Path, default=None)
+    return p.parse_args(argv)
+
+
+ARGS = parse_args() if __name__ == "__main__" else None
+if ARGS is not None:
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(ARGS.threads)
+    os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+    sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from dalewm.data.normalization import ActionNormalizer  # noqa: E402
+from dalewm.observations import Observations  # noqa: E402
+from dalewm.planning.planner import plan_requests  # noqa: E402
+from dalewm.planning.requests import PlanRequest  # noqa: E402
+
+
+def label(cfg) -> str:
+    return cfg.kind + ("(goal_start)" if getattr(cfg, "goal_start", False) else "")
+
+
+def shortened(cfg, rounds: int | None):
+    if rounds is None:
+        return cfg
+    return cfg.model_copy(update={"steps" if cfg.kind == "gradient" else "iterations": rounds})
+
+
+def build_model(preset: str):
+    """An untrained DA-LeWM whose AdaLN-zero modulations get Linear's default start (non-zero), so the
+    actions change the rollout as in a trained model."""
+    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.latent_world_model import LatentWorldModel
+    from dalewm.model.world_model import LeWorldModel
+
+    torch.manual_seed(0)
+    net = LeWorldModel(PRESETS[preset], 2, VARIANTS["dalewm"])
+    for module in net.modules():
+        if isinstance(module, torch.nn.Linear) and not module.weight.any():
+            module.reset_parameters()
+    model = LatentWorldModel(net, torch.device("cpu"))
+    model.model.eval()
+    return model
+
+
+def make_requests(n: int, resolution: int, cfg) -> list[PlanRequest]:
+    rng = np.random.default_rng(0)
+
+    def obs():
+        return Observations(rng.integers(0, 256, size=(1, resolution, resolution, 3), dtype=np.uint8),
+                            np.zeros((1, 2)))
+
+    normalizer = ActionNormalizer(np.zeros(2), np.ones(2), -np.ones(2), np.ones(2))
+    return [PlanRequest(obs(), obs(), seed=i, solver=cfg, normalizer=normalizer) for i in range(n)]
+
+
+def main(args) -> dict:
+    from orchestrator.sweep import load_sweep, preset_resolution
+
+    torch.set_num_threads(args.threads)
+    sweep = load_sweep(args.sweep)
+    preset = args.preset or sweep.preset
+    resolution = sweep.dataset.resolution or preset_resolution(preset)
+    model = build_model(preset)
+    solvers = [shortened(s, args.iterations) for s in sweep.solvers]
+    names = [label(s) for s in solvers]
+    if "cem" not in names:
+        raise SystemExit(f"{args.sweep}: the baseline solver cem is not among {names}")
+    print(f"{args.sweep.name}: preset {preset}, {resolution} px, torch threads {torch.get_num_threads()}, "
+          f"{args.requests} request(s) x {args.rounds} round(s); CEM is the baseline in every round")
+    requests = {n: make_requests(args.requests, resolution, s) for n, s in zip(names, solvers)}
+    for n in names:  # warm-up: first calls allocate
+        plan_requests(model, requests[n][:1], requests_per_call=1)
+    times: dict[str, list[tuple[float, float]]] = {n: [] for n in names}
+    for _ in range(args.rounds):
+        for n in names:
+            w, c = time.perf_counter(), time.process_time()
+            plan_requests(model, requests[n], requests_per_call=1)
+            times[n].append(((time.perf_counter() - w) / args.requests, (time.process_time() - c) / args.requests))
+    rows = []
+    for n, s in zip(names, solvers):
+        wall = statistics.median(t[0] for t in times[n])
+        cpu = statistics.median(t[1] for t in times[n])
+        ratio_wall = statistics.median(t[0] / b[0] for t, b in zip(times[n], times["cem"]))
+        ratio_cpu = statistics.median(t[1] / b[1] for t, b in zip(times[n], times["cem"]))
+        rows.append({"solver": n, "candidates_per_plan": s.candidates_per_plan, "s_per_plan": wall,
+                     "cpu_s_per_plan": cpu, "candidates_per_s": s.candidates_per_plan / wall,
+                     "x_cem_wall": ratio_wall, "x_cem_cpu": ratio_cpu})
+    print(f"{'solver':<18}{'candidates/plan':>16}{'s/plan':>9}{'CPU s/plan':>12}{'candidates/s':>14}"
+          f"{'time x CEM (wall; CPU)':>26}")
+    for r in rows:
+        print(f"{r['solver']:<18}{r['candidates_per_plan']:>16,}{r['s_per_plan']:>9.2f}{r['cpu_s_per_plan']:>12.2f}"
+              f"{r['candidates_per_s']:>14,.0f}{r['x_cem_wall']:>15.2f}; {r['x_cem_cpu']:.2f}")
+    out = {"sweep": str(args.sweep.name), "preset": preset, "resolution": resolution, "threads": args.threads,
+           "requests": args.requests, "rounds": args.rounds, "iterations": args.iterations, "solvers": rows}
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=2))
+    return out
+
+
+if __name__ == "__main__":
+    main(ARGS)
