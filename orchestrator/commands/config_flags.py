@@ -69,13 +69,15 @@ def add_config_flags(parser: argparse.ArgumentParser, config: type, *, skip: tup
         parser.add_argument(*names, required=name in required, **kw)
 
 
-def add_solver_flags(parser, configs: dict[str, type], *, prefix: str) -> None:
-    """``--solver KIND`` and one flag per setting of any of ``configs`` (kind -> config type); a name that
-    several solvers share (``--samples``) is one flag. ``solver_from_flags`` builds the chosen one."""
-    parser.add_argument("--solver", default=next(iter(configs)), metavar="{" + ",".join(configs) + "}",
-                        help=f"the planning solver (default: {next(iter(configs))}); its settings are the flags "
-                             f"below")
-    seen: list[str] = ["kind"]
+def add_solver_flags(parser, configs: dict[str, type], *, prefix: str, skip: tuple[str, ...] = (),
+                     default: str | None = "", help: str | None = None) -> None:
+    """``--solver KIND`` and one flag per setting of any of ``configs`` (kind -> config type) but ``skip``; a
+    name that several solvers share (``--samples``) is one flag. ``solver_from_flags`` builds the chosen one.
+    ``default`` "" is the first solver; None leaves ``--solver`` unset unless given."""
+    default = next(iter(configs)) if default == "" else default
+    parser.add_argument("--solver", default=default, metavar="{" + ",".join(configs) + "}",
+                        help=help or f"the planning solver (default: {default}); its settings are the flags below")
+    seen: list[str] = ["kind", *skip]
     for kind, config in configs.items():
         group = parser.add_argument_group(f"{kind} settings ({config.__module__}.{config.__name__}; shared "
                                           f"settings are listed under the first solver that has them)")
@@ -99,12 +101,12 @@ def solver_from_flags(args: argparse.Namespace, configs: dict[str, type], *, pre
 
 
 def config_from_flags(args: argparse.Namespace, config: type, *, prefix: str = "",
-                      rename: dict[str, str] | None = None, **values):
-    """``config`` from the flags given (others keep their defaults) and ``values``; a bad value is an
-    InputError naming its flag."""
+                      rename: dict[str, str] | None = None, exclude: tuple[str, ...] = (), **values):
+    """``config`` from the flags given (others keep their defaults, and so do the fields in ``exclude``,
+    whose flags went elsewhere) and ``values``; a bad value is an InputError naming its flag."""
     rename = rename or {}
     given = {name: getattr(args, prefix + name) for name in config.model_fields
-             if getattr(args, prefix + name, None) is not None}
+             if name not in exclude and getattr(args, prefix + name, None) is not None}
     given.update(values)
     try:
         return config(**given)

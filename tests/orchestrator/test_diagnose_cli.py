@@ -61,6 +61,10 @@ def _bad_cases(tworoom, pusht, ckpt, tmp_path):
         "probes without enough held-out episodes": (["--model", "oracle", "--task", "tworoom", "--dataset",
                                                      _two_episodes(tmp_path), "--which", "probes"], "probes"),
         "too few held-out trajectories": (oracle + ["--pairs", "31"], "need 31 held-out trajectories"),
+        "a solver that samples no population": (oracle + ["--solver", "gradient"], "not a sampling solver"),
+        "a solver's setting without --solver": (oracle + ["--temperature", "0.5"], "--temperature"),
+        "a setting the solver does not have": (oracle + ["--solver", "mppi", "--var-scale", "2"], "--var-scale"),
+        "a solver's setting out of range": (oracle + ["--solver", "icem", "--noise-beta", "5"], "--noise-beta"),
     }
 
 
@@ -77,7 +81,8 @@ def _two_episodes(tmp_path) -> str:
 CASES = ["unknown diagnostic", "missing checkpoint", "corrupt checkpoint", "missing dataset", "dataset of another task",
          "checkpoint of another task", "unknown task", "zero pairs", "negative samples", "one candidate",
          "zero workers", "elites above samples", "probes without enough held-out episodes",
-         "too few held-out trajectories"]
+         "too few held-out trajectories", "a solver that samples no population", "a solver's setting without --solver",
+         "a setting the solver does not have", "a solver's setting out of range"]
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -107,6 +112,33 @@ def test_oracle_in_process_json(tiny_tworoom, no_ray, capsys):
     assert out["margin"]["metrics"]["margin_p"]["value"] == 1.0 and out["margin"]["bound_holds"] == 3
     assert out["plan_real"]["real_cost"] == "paper" and out["plan_real"]["diagnostic"] == "plan_real"
     assert not any("." in name for name in out)  # TwoRoom has the paper's real cost only
+
+
+def test_the_solver_flag_picks_the_cem_stage_solver(tiny_tworoom, no_ray, capsys):
+    """--samples, --iterations, --elites and --horizon become the named solver's settings (its receding
+    horizon its horizon: one plan per pair); --solver cem with them is the default's CEM."""
+    from dalewm.planning.cem import CEMConfig
+    from dalewm.planning.icem import ICEMConfig
+    from orchestrator.cli import build_parser
+    from orchestrator.commands.diagnose import _config
+
+    base = ["diagnose", "--model", "oracle", "--task", "tworoom", "--dataset", str(tiny_tworoom.path), *SMALL]
+
+    def config(*flags):
+        return _config(build_parser().parse_args([*base, *flags]))
+
+    default = config()
+    assert default.solver is None
+    assert config("--solver", "cem").cem_stage_solver == default.cem_stage_solver == CEMConfig(
+        samples=24, iterations=3, elites=4, receding_horizon=5)
+    icem = config("--solver", "icem", "--noise-beta", "2", "--horizon", "4")
+    assert icem.solver == ICEMConfig(samples=24, iterations=3, elites=4, noise_beta=2.0, horizon=4, receding_horizon=4)
+    assert icem.horizon == 4 and icem.samples == default.model_fields["samples"].default  # its own sizes
+    assert icem.resolved_mid_iteration == 1
+    # and it runs: the oracle ranks every population of the solver perfectly
+    assert main([*base, "--which", "cem_stage", "--in-process", "--format", "json", "--solver", "mppi"]) == 0
+    out = json.loads(capsys.readouterr().out)["cem_stage"]
+    assert out["metrics"]["cem_stage_spearman_elite"] == {"value": pytest.approx(1.0), "n": 3}
 
 
 def test_pusht_json_carries_plan_real_for_both_real_costs(tiny_pusht, no_ray, capsys):
