@@ -1,11 +1,13 @@
 # A CPU-scale experiment that can carry a claim: LeWM vs DA-LeWM on TwoRoom with the `small` preset,
-# 3 training seeds, 700 expert episodes (70 held-out trajectories: 3 evaluation seeds x 20 episodes,
-# each from its own trajectory), 3 epochs of 700 steps of batch 64, the last checkpoint evaluated
-# online with the paper's full CEM (300 x 30) beside the references (oracle, greedy, random) and
-# measured by every diagnostic on the paper's pair counts.
+# 3 training seeds, 700 expert episodes (70 held-out trajectories, of which 2 evaluation seeds x 20
+# episodes use 40, each from its own trajectory), 2 epochs of 300 steps of batch 64 (sized to the
+# issue's budget of about 2 hours on 2 cores: 750 steps were enough for LeWM's encoder to find the
+# agent, README "Why LeWM learned so little on CPU"), the last checkpoint evaluated online with the
+# paper's full CEM (300 x 30) beside the references (oracle, greedy, random) and measured by every
+# diagnostic on the paper's pair counts.
 #   orchestrator sweep sweeps/tworoom_cpu.yaml --store runs/tworoom_cpu
 name: tworoom_cpu
-description: TwoRoom, small preset, LeWM vs DA-LeWM, 3 training seeds of 2100 CPU training steps
+description: TwoRoom, small preset, LeWM vs DA-LeWM, 3 training seeds of 600 CPU training steps
 task: tworoom
 preset: small
 dataset:
@@ -17,13 +19,13 @@ variants:
 baseline: lewm
 train:
   seeds: [0, 1, 2]
-  epochs: 3
+  epochs: 2
   checkpoints: last
-  max_steps_per_epoch: 700
+  max_steps_per_epoch: 300
   max_val_steps: 20
 evaluate:
   episodes: 20
-  seeds: [0, 1, 2]
+  seeds: [0, 1]
   budget: 50
   references: [oracle, greedy, random]
   solver: {samples: 300, iterations: 30, elites: 30, horizon: 5, receding_horizon: 5, var_scale: 1.0}
