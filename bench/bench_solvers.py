@@ -49,18 +49,20 @@ if ARGS is not None:
         os.environ[var] = str(ARGS.threads)
     os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
     sys.path.insert(0, str(ROOT))
+    sys.path.insert(0, str(ROOT / "bench"))
 
-import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from dalewm.data.normalization import ActionNormalizer  # noqa: E402
-from dalewm.observations import Observations  # noqa: E402
+from bench_planner import make_requests  # noqa: E402  (random frames, unit action box)
 from dalewm.planning.planner import plan_requests  # noqa: E402
-from dalewm.planning.requests import PlanRequest  # noqa: E402
 
 
-def label(cfg) -> str:
-    return cfg.kind + ("(goal_start)" if getattr(cfg, "goal_start", False) else "")
+def labels(solvers) -> list[str]:
+    """The sweep's own short names of its solvers (``cem``, ``cem(goal_start)``, ...)."""
+    from orchestrator.job_graph import canonical_json, solver_labels
+
+    names = solver_labels([s.to_dict() for s in solvers])
+    return [names[canonical_json(s.to_dict())] for s in solvers]
 
 
 def shortened(cfg, rounds: int | None):
@@ -86,17 +88,6 @@ def build_model(preset: str):
     return model
 
 
-def make_requests(n: int, resolution: int, cfg) -> list[PlanRequest]:
-    rng = np.random.default_rng(0)
-
-    def obs():
-        return Observations(rng.integers(0, 256, size=(1, resolution, resolution, 3), dtype=np.uint8),
-                            np.zeros((1, 2)))
-
-    normalizer = ActionNormalizer(np.zeros(2), np.ones(2), -np.ones(2), np.ones(2))
-    return [PlanRequest(obs(), obs(), seed=i, solver=cfg, normalizer=normalizer) for i in range(n)]
-
-
 def main(args) -> dict:
     from orchestrator.sweep import load_sweep, preset_resolution
 
@@ -106,7 +97,7 @@ def main(args) -> dict:
     resolution = sweep.dataset.resolution or preset_resolution(preset)
     model = build_model(preset)
     solvers = [shortened(s, args.iterations) for s in sweep.solvers]
-    names = [label(s) for s in solvers]
+    names = labels(sweep.solvers)
     if "cem" not in names:
         raise SystemExit(f"{args.sweep}: the baseline solver cem is not among {names}")
     print(f"{args.sweep.name}: preset {preset}, {resolution} px, torch threads {torch.get_num_threads()}, "

@@ -17,13 +17,12 @@ from dalewm.errors import InputError
 
 
 _RENAME = {"low_support_below": "--low-support"}
-# DiagnosticsConfig's sizes of the paper's CEM, which become the chosen solver's with --solver
-_SOLVER_SIZES = ("samples", "iterations", "elites", "var_scale", "horizon")
 
 
 def register(sub) -> None:
     from dalewm.diagnostics.config import DIAGNOSTICS, SAMPLING_SOLVERS, DiagnosticsConfig
     from orchestrator.commands.config_flags import add_config_flags, add_solver_flags
+    from orchestrator.sweep import CEM_SHARED
 
     p = sub.add_parser("diagnose", help="decision-metric diagnostics (Plan-Real, CEM-stage, probes, ...) of one model")
     model = p.add_mutually_exclusive_group(required=True)
@@ -36,7 +35,7 @@ def register(sub) -> None:
                    help="shorthand for both --plan-real-pairs and --cem-pairs")
     add_config_flags(p.add_argument_group("sizes (dalewm.diagnostics.config.DiagnosticsConfig)"), DiagnosticsConfig,
                      rename=_RENAME)
-    add_solver_flags(p, SAMPLING_SOLVERS, prefix="solver_", skip=_SOLVER_SIZES + ("receding_horizon", "goal_start"),
+    add_solver_flags(p, SAMPLING_SOLVERS, prefix="solver_", skip=CEM_SHARED + ("receding_horizon", "goal_start"),
                      default=None,
                      help="the sampling solver cem_stage and elite_geometry plan with, of cem, icem, mppi (default: "
                           "the paper's CEM); --samples, --iterations, --elites, --var-scale and --horizon are then "
@@ -50,6 +49,7 @@ def register(sub) -> None:
 def _config(args):
     from dalewm.diagnostics.config import DiagnosticsConfig
     from orchestrator.commands.config_flags import config_from_flags, flag
+    from orchestrator.sweep import CEM_SHARED
 
     if args.workers < 1:
         raise InputError("--workers", str(args.workers), "must be at least 1")
@@ -65,8 +65,9 @@ def _config(args):
             raise InputError(flag(name), str(getattr(args, stray[0])), "a solver's setting: name the solver with "
                                                                        "--solver (cem, icem, mppi)")
         return config_from_flags(args, DiagnosticsConfig, rename=_RENAME, **pairs)
-    return config_from_flags(args, DiagnosticsConfig, rename=_RENAME, exclude=_SOLVER_SIZES[:-1],
-                             solver=_solver(args), **pairs)
+    # the CEM sizes are the solver's now; the horizon stays the diagnostics' too (plan_real's candidates)
+    return config_from_flags(args, DiagnosticsConfig, rename=_RENAME,
+                             exclude=tuple(n for n in CEM_SHARED if n != "horizon"), solver=_solver(args), **pairs)
 
 
 def _solver(args):
@@ -74,12 +75,13 @@ def _solver(args):
     plans once per pair, so its receding horizon is its horizon."""
     from dalewm.diagnostics.config import SAMPLING_SOLVERS
     from orchestrator.commands.config_flags import flag, solver_from_flags
+    from orchestrator.sweep import CEM_SHARED
 
     if args.solver not in SAMPLING_SOLVERS:
         raise InputError("--solver", args.solver, f"not a sampling solver; cem_stage ranks the populations of "
                                                   f"{', '.join(SAMPLING_SOLVERS)}")
     fields = SAMPLING_SOLVERS[args.solver].model_fields
-    sizes = {n: getattr(args, n) for n in _SOLVER_SIZES if getattr(args, n) is not None}
+    sizes = {n: getattr(args, n) for n in CEM_SHARED if getattr(args, n) is not None}
     foreign = [n for n in sizes if n not in fields]
     if foreign:
         raise InputError(flag(foreign[0]), str(sizes[foreign[0]]), f"not a setting of the {args.solver} solver")

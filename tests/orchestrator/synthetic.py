@@ -52,10 +52,10 @@ def train_stage(job) -> StageResult:
 def evaluate_stage(job, train_job) -> StageResult:
     rng = _rng(train_job, job.config.epoch)
     p = 0.3 + _shift(train_job) + SEED_EFFECT[train_job.config.seed]
-    return _success_stage(job, rng, p)
+    return success_stage(job, rng, p)
 
 
-def _success_stage(job, rng: np.random.Generator, p: float) -> StageResult:
+def success_stage(job, rng: np.random.Generator, p: float) -> StageResult:
     """An evaluation stage with success drawn at rate ``p`` for the job's seeds x episodes."""
     success = (rng.random((len(job.config.seeds), job.config.episodes)) < p).astype(np.int8)
     r = StageResult("evaluate")
@@ -73,7 +73,7 @@ def reference_stage(job) -> StageResult:
     """A reference's evaluation: no training seed, no epoch, the same episodes as the variants."""
     name = job.config.reference
     rng = np.random.default_rng([zlib.crc32(name.encode()), 7])
-    return _success_stage(job, rng, REFERENCE_SUCCESS[name])
+    return success_stage(job, rng, REFERENCE_SUCCESS[name])
 
 
 def plan_real_stage(job, train_job, undefined: int | None = None, real_cost: str = "paper") -> StageResult:

@@ -24,7 +24,7 @@ from orchestrator.report import write_report
 from orchestrator.stats import compare_table
 from orchestrator.store import ResultStore
 from orchestrator.sweep import load_sweep, parse_sweep
-from tests.orchestrator.synthetic import plan_real_stage, reference_stage, train_stage, write_jobs
+from tests.orchestrator.synthetic import plan_real_stage, reference_stage, success_stage, train_stage, write_jobs
 from tests.orchestrator.test_sweep import BASE
 
 SWEEPS = Path(__file__).resolve().parents[2] / "sweeps"
@@ -179,13 +179,7 @@ def _rng(*salt) -> np.random.Generator:
 
 
 def _success(job, p: float, *salt) -> StageResult:
-    success = (_rng(*salt).random((len(job.config.seeds), job.config.episodes)) < p).astype(np.int8)
-    r = StageResult("evaluate")
-    r.add_array("eval_seed", ("eval_seed",), np.asarray(job.config.seeds))
-    r.add_array("success", ("eval_seed", "episode"), success)
-    r.add_metric("online_success", 100.0 * success.mean(), success.size, PerUnit("success", scale=100.0))
-    r.attrs["eval_seeds"] = list(job.config.seeds)
-    return r
+    return success_stage(job, _rng(*salt), p)
 
 
 def _cem_stage(kind: str, train) -> StageResult:
