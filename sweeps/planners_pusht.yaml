@@ -28,13 +28,13 @@ variants:
 baseline: lewm
 train:
   seeds: [0, 1, 2]
-  epochs: 8
+  epochs: 2
   checkpoints: last
   max_steps_per_epoch: 300
   max_val_steps: 20
 evaluate:
   episodes: 20
-  seeds: [0, 1, 2]
+  seeds: [0, 1]
   budget: 50
   references: [oracle, greedy, random]
   solver:

@@ -1,11 +1,12 @@
 # The paper's main comparison at CPU scale: LeWM vs DA-LeWM on PushT with the `small` preset,
-# 3 training seeds, 700 scripted-expert episodes (70 held-out trajectories: 3 evaluation seeds x 20
-# episodes, each from its own trajectory), 8 epochs of at most 300 steps of batch 64, the last
-# checkpoint evaluated online with the full CEM (300 x 30) beside the references (the oracle plans
-# on the pose cost) and diagnosed against both real costs (paper, pose).
+# 3 training seeds, 700 scripted-expert episodes (70 held-out trajectories, of which 2 evaluation
+# seeds x 20 episodes use 40, each from its own trajectory), 2 epochs of 300 steps of batch 64 (sized,
+# like tworoom_cpu.yaml, to the issue's budget of about 2 hours on 2 cores), the last checkpoint
+# evaluated online with the full CEM (300 x 30) beside the references (the oracle plans on the pose
+# cost) and diagnosed against both real costs (paper, pose).
 #   orchestrator sweep sweeps/pusht_cpu.yaml --store runs/pusht_cpu
 name: pusht_cpu
-description: PushT, small preset, LeWM vs DA-LeWM, 3 training seeds of at most 2400 CPU training steps
+description: PushT, small preset, LeWM vs DA-LeWM, 3 training seeds of 600 CPU training steps
 task: pusht
 preset: small
 dataset:
@@ -17,13 +18,13 @@ variants:
 baseline: lewm
 train:
   seeds: [0, 1, 2]
-  epochs: 8
+  epochs: 2
   checkpoints: last
   max_steps_per_epoch: 300
   max_val_steps: 20
 evaluate:
   episodes: 20
-  seeds: [0, 1, 2]
+  seeds: [0, 1]
   budget: 50
   references: [oracle, greedy, random]
   solver: {samples: 300, iterations: 30, elites: 30, horizon: 5, receding_horizon: 5, var_scale: 1.0}
