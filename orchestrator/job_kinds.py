@@ -38,6 +38,7 @@ class Resources:
         r = graph.sweep.resources
         self.capacity = capacity
         self.sim_workers = max(1, min(r.sim_workers, int(capacity.cpus) or 1))
+        self.collect_workers = max(1, min(r.collect_workers or r.sim_workers, int(capacity.cpus) or 1))
         self.train_cpus = max(1, min(r.train_cpus, int(capacity.cpus) or 1))
         self.train_gpus = min(float(r.gpus_per_train), capacity.gpus)
         self.server_gpus = min(float(r.model_server_gpus), capacity.gpus)
@@ -81,7 +82,7 @@ def run_collect(job: Job, ctx: JobContext, resources: Resources) -> Outcome:
     if complete_dataset(out, cfg):
         ctx.progress("reusing the collected dataset")
     else:
-        collect_dataset(cfg, out, workers=resources.sim_workers, overwrite=True,
+        collect_dataset(cfg, out, workers=resources.collect_workers, overwrite=True,
                         progress=lambda n: ctx.progress(f"{n}/{cfg.episodes} episodes"))
     ctx.store.publish_output(out)   # a remote store's dataset is in the bucket before any job opens it
     return Outcome([dataset_stage(out)], {"dataset": str(out)})
@@ -227,7 +228,7 @@ class KindSpec:
 
 KINDS: dict[JobKind, KindSpec] = {
     JobKind.COLLECT: KindSpec(CONFIG_TYPES[JobKind.COLLECT], (), run_collect,
-                              lambda job, r: Demand(r.sim_workers, 0.0), _dataset_present),
+                              lambda job, r: Demand(r.collect_workers, 0.0), _dataset_present),
     JobKind.TRAIN: KindSpec(CONFIG_TYPES[JobKind.TRAIN], (JobKind.COLLECT,), run_train,
                             lambda job, r: Demand(r.train_cpus, r.train_gpus), _checkpoints_present),
     JobKind.EVALUATE: KindSpec(CONFIG_TYPES[JobKind.EVALUATE], (JobKind.COLLECT, JobKind.TRAIN), run_evaluate,

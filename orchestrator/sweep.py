@@ -205,7 +205,10 @@ class ResourcesSection(Config):
     """What jobs ask Ray for. Never part of a job's identity: results do not depend on it."""
 
     sim_workers: PositiveInt = 2
-    """CPU simulation workers per evaluation / diagnosis / collection"""
+    """CPU simulation workers per evaluation / diagnosis"""
+    collect_workers: PositiveInt | None = None
+    """CPU simulation workers per collection (default: sim_workers); a dataset does not depend on it, and
+    collection runs before anything that could share its CPUs, so a small machine gives it all of them"""
     train_cpus: PositiveInt = 1
     """CPUs per training job"""
     gpus_per_train: float = Field(1.0, ge=0)

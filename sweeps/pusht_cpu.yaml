@@ -37,6 +37,7 @@ diagnostics:
   stage_candidates: 64
 resources:
   sim_workers: 1
+  collect_workers: 2
   train_cpus: 1
   gpus_per_train: 0
   model_server_gpus: 0

@@ -93,6 +93,22 @@ def test_identity_is_stable_and_changes_with_configuration_only():
     assert [j.id for j in explicit.jobs if j.kind != "aggregate"] == [j.id for j in a.jobs if j.kind != "aggregate"]
 
 
+def test_collection_takes_its_own_worker_count_clamped_to_the_cluster():
+    from orchestrator.job_kinds import Resources
+    from orchestrator.scheduler import Demand
+
+    def demands(resources, cpus):
+        graph = expand(parsed(resources=resources))
+        r = Resources(graph, Demand(cpus, 0.0))
+        return r.demand(graph.of_kind("collect")[0]).cpus, r.demand(graph.of_kind("diagnose")[0]).cpus
+
+    assert demands({"sim_workers": 1}, 2) == (1, 1)                       # default: sim_workers
+    assert demands({"sim_workers": 1, "collect_workers": 2}, 2) == (2, 1)
+    assert demands({"sim_workers": 1, "collect_workers": 8}, 2) == (2, 1)  # never more than the cluster has
+    graph = expand(parsed(resources={"collect_workers": 4}))
+    assert [j.id for j in graph.jobs] == [j.id for j in expand(parsed()).jobs]  # not part of any identity
+
+
 def test_references_run_once_per_dataset_with_ids_that_ignore_the_variants():
     graph = expand(parse_sweep({**BASE, "tasks": ["pusht", "tworoom"], "task": None,
                                 "dataset": {"episodes": 80, "max_steps": 40}}, "t.yaml"))
@@ -157,6 +173,7 @@ def test_preset_override_replaces_the_preset_and_its_resolution():
     ({"baseline": "no_sigreg"}, "baseline"),
     ({"preset": "huge"}, "preset"),
     ({"resources": {"sim_workers": 0}}, "resources.sim_workers"),
+    ({"resources": {"collect_workers": 0}}, "resources.collect_workers"),
 ])
 def test_bad_input_is_one_error_naming_the_field(change, field):
     err = refused({**BASE, **change}, field)
