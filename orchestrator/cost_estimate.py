@@ -417,6 +417,20 @@ _COSTERS = {JobKind.COLLECT: _collect, JobKind.TRAIN: _train, JobKind.EVALUATE: 
             JobKind.DIAGNOSE: _diagnose}
 
 
+def job_seconds(graphs: Iterable[JobGraph]) -> dict[str, float]:
+    """Each job's estimated compute seconds (GPU plus CPU seconds, aggregate 0): the weights the sweep
+    orders ready jobs by (``orchestrator.job_priority``)."""
+    ctx = _Context(list(graphs))
+    seconds = {}
+    for job in ctx.jobs.values():
+        cost = KindCost()
+        coster = _COSTERS.get(job.kind)
+        if coster is not None:
+            coster(job, ctx, cost)
+        seconds[job.id] = cost.gpu_s + cost.cpu_s
+    return seconds
+
+
 def estimate(graphs: Iterable[JobGraph]) -> Estimate:
     """The cost of every job of ``graphs``, each job (id) once, even when several graphs hold it."""
     graphs = list(graphs)

@@ -7,7 +7,8 @@ cluster, so a training job that asks for a whole GPU waits for an evaluation's m
 instead of hanging behind it (SPEC 12: coexist where they fit, else run in phases). On a shared cluster
 it also counts what others hold (``cluster()``: Ray's total and free resources, read every round): a job
 that does not fit what is free waits, shown as waiting for what it needs, instead of being started and
-sitting unplaced. A node that leaves shrinks the capacity the next round.
+sitting unplaced. A node that leaves shrinks the capacity the next round. Ready jobs start in ``order``
+(the sweep passes the longest critical path first, ``orchestrator.job_priority``).
 
 A job that fails because Ray lost the process or node it ran on (``is_lost_work``) is run again, up to
 ``retries`` times: jobs are deterministic and write their results only through the store, so the rerun
@@ -19,7 +20,7 @@ from __future__ import annotations
 import threading
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 
@@ -146,8 +147,14 @@ class Scheduler:
                  reusable: Callable[[Job, dict], bool] | None = None,
                  reads_store: Callable[[Job], bool] | None = None, view=None,
                  halt: Callable[[], str | None] | None = None,
-                 cluster: Callable[[], tuple[Demand, Demand]] | None = None, retries: int = 2):
+                 cluster: Callable[[], tuple[Demand, Demand]] | None = None, retries: int = 2,
+                 order: Sequence[str] | None = None):
         self.graph, self.store, self.runners = graph, store, runners
+        # the order ready jobs start in (orchestrator.job_priority.start_order); default the graph's
+        by_id = {j.id: j for j in graph.jobs}
+        self.order = [by_id[i] for i in order] if order is not None else list(graph.jobs)
+        if len(self.order) != len(by_id) or {j.id for j in self.order} != set(by_id):
+            raise ValueError("order must name every job of the graph once")
         self.cluster = cluster  # () -> (total, free) resources of the cluster now; None: ``capacity`` is all ours
         self.retries = retries
         self.halt = halt or (lambda: None)  # a reason once this process may no longer write the store
@@ -236,7 +243,7 @@ class Scheduler:
                 while True:
                     self._block_failed_dependants()
                     halted = halted or self.halt()  # then running jobs finish and are recorded, no more start
-                    ready = [] if halted else [j for j in self.graph.jobs
+                    ready = [] if halted else [j for j in self.order
                                                if self.states[j.id] == PENDING and self._deps_done(j)]
                     capacity, others = self._room(in_use) if ready else (self.capacity, Demand())
                     waiting = {}

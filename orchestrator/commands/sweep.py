@@ -95,7 +95,9 @@ def sweep_files(path: str) -> list:
 def execute(graph, store, ray, definition: dict, source: str, stream=None, halt=None):
     """Run ``graph`` on the initialised ``ray`` into ``store``; returns the scheduler's RunSummary.
     ``halt()`` returning a reason stops admitting jobs (the store's lock was lost)."""
+    from orchestrator.cost_estimate import job_seconds
     from orchestrator.job_kinds import Resources, reads_store, reusable, runners
+    from orchestrator.job_priority import start_order
     from orchestrator.scheduler import Demand, Scheduler
     from orchestrator.status_view import StatusView
 
@@ -111,7 +113,7 @@ def execute(graph, store, ray, definition: dict, source: str, stream=None, halt=
     scheduler = Scheduler(graph, store, runners(resources), resources.demand, capacity,
                           max_threads=max(2, int(capacity.cpus) + 2), reusable=reusable, reads_store=reads_store,
                           view=StatusView(graph.sweep.name, store, stream=stream), halt=halt, cluster=cluster,
-                          retries=resources.retries)
+                          retries=resources.retries, order=start_order(graph, job_seconds([graph])))
     summary = scheduler.run()
     store.finish_sweep_run(key, summary.exit_code, summary.counts())
     return summary

@@ -41,10 +41,10 @@ class Recorder:
         return run
 
 
-def _scheduler(graph, store, rec, demand=lambda j: Demand(1, 0), capacity=Demand(2, 0)):
+def _scheduler(graph, store, rec, demand=lambda j: Demand(1, 0), capacity=Demand(2, 0), order=None):
     runner = rec.runner(demand)
     return Scheduler(graph, store, {k: runner for k in ("collect", "train", "evaluate", "diagnose", "aggregate")},
-                     demand, capacity)
+                     demand, capacity, order=order)
 
 
 def test_jobs_run_after_their_inputs_and_everything_is_recorded(tmp_path):
