@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from orchestrator.cost_estimate import job_seconds  # noqa: E402
 from orchestrator.job_graph import expand  # noqa: E402
-from orchestrator.job_kinds import Resources  # noqa: E402
+from orchestrator.job_kinds import KINDS, Resources  # noqa: E402
 from orchestrator.job_priority import start_order  # noqa: E402
 from orchestrator.scheduler import Demand, Outcome, Scheduler  # noqa: E402
 from orchestrator.store import DONE, ResultStore  # noqa: E402
@@ -42,7 +42,10 @@ def recorded_durations(graph, store_dir: str) -> dict[str, float]:
 
 def replay(graph, durations: dict[str, float], cpus: int, speedup: float, order: list[str] | None) -> dict:
     """Run the graph with the real scheduler, every job sleeping its duration / speedup."""
+    started: list[str] = []
+
     def run(job, ctx):
+        started.append(job.label)
         time.sleep(durations[job.id] / speedup)
         return Outcome(outputs={})
 
@@ -50,15 +53,8 @@ def replay(graph, durations: dict[str, float], cpus: int, speedup: float, order:
     with tempfile.TemporaryDirectory(prefix="bench_start_order_") as tmp:
         store = ResultStore(Path(tmp) / "store", writable=True)
         store.create()
-        started: list[str] = []
-
-        def recording(job, ctx):
-            started.append(job.label)
-            return run(job, ctx)
-
-        sched = Scheduler(graph, store, {k: recording for k in ("collect", "train", "evaluate", "diagnose",
-                                                                 "aggregate")},
-                          resources.demand, Demand(float(cpus), 0.0), max_threads=cpus + 2, order=order)
+        sched = Scheduler(graph, store, {str(k): run for k in KINDS}, resources.demand, Demand(float(cpus), 0.0),
+                          max_threads=cpus + 2, order=order)
         summary = sched.run()
     assert summary.exit_code == 0, summary.counts()
     return {"makespan_s": summary.wall_s * speedup, "started": started}

@@ -424,11 +424,15 @@ def job_seconds(graphs: Iterable[JobGraph]) -> dict[str, float]:
     seconds = {}
     for job in ctx.jobs.values():
         cost = KindCost()
-        coster = _COSTERS.get(job.kind)
-        if coster is not None:
-            coster(job, ctx, cost)
+        _cost_job(job, ctx, cost)
         seconds[job.id] = cost.gpu_s + cost.cpu_s
     return seconds
+
+
+def _cost_job(job: Job, ctx: _Context, cost: KindCost) -> None:
+    coster = _COSTERS.get(job.kind)   # aggregate: reading the store and writing the report, not costed
+    if coster is not None:
+        coster(job, ctx, cost)
 
 
 def estimate(graphs: Iterable[JobGraph]) -> Estimate:
@@ -441,9 +445,7 @@ def estimate(graphs: Iterable[JobGraph]) -> Estimate:
     for job in ctx.jobs.values():
         cost = kinds[str(job.kind)]
         cost.jobs += 1
-        coster = _COSTERS.get(job.kind)   # aggregate: reading the store and writing the report, not costed
-        if coster is not None:
-            coster(job, ctx, cost)
+        _cost_job(job, ctx, cost)
         if job.kind == JobKind.TRAIN:
             presets[job.config.preset] = None
             gpu_work |= ctx.resources[job.id].gpus_per_train > 0
