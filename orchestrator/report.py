@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from orchestrator.plan_times import plan_times
 from orchestrator.query import (CompareRow, _units, arm_values, by_real_cost, by_solver, compare, compare_solvers,
                                 describe_family, holm_families, primary_solver, solver_coordinates, stage_real_cost,
                                 stage_solver, unit_noun, unit_samples)
@@ -117,6 +118,7 @@ class Tables:
         self.budget: dict[tuple[str, str], int] = {}   # (sweep, solver) -> candidates scored per plan
         self.solver_compare: dict[tuple, CompareRow] = {}
         self.solver_family: dict[tuple, list[CompareRow]] = defaultdict(list)
+        self.plan_time = plan_times(store, sweeps)
         adapter = TypeAdapter(SolverConfig)
         for record in store.sweeps():
             name = record["name"]
@@ -403,12 +405,39 @@ def _solver_section(t: Tables, sweep: str) -> list[str]:
     return (["### Online success per solver (%)", "", note, ""]
             + _table(["task", "variant", *solvers], rows)
             + _table(["task", "variant", "solver", f"Δ vs {base} (pp) [95% CI], primary p"], paired)
+            + _plan_time_table(t, sweep, solvers)
             + _solver_stage_table(t, sweep, solvers))
+
+
+def _plan_time_table(t: Tables, sweep: str, solvers: list[str]) -> list[str]:
+    """Seconds per plan of every arm under each solver, from the evaluate jobs' wall time and the plans
+    their episodes made (``orchestrator.plan_times``), with the candidates scored per second it implies."""
+    def cell(task: str, arm: str, solver: str) -> str:
+        c = t.plan_time.get((sweep, task, arm, solver))
+        if c is None:
+            return "-"
+        budget = t.budget.get((sweep, solver))
+        rate = f"{budget / c.per_plan:,.0f}/s; " if budget else ""
+        return f"{c.per_plan:.2f} s ({rate}{c.plans} plans)"
+
+    rows = []
+    for task in t.tasks(sweep):
+        arms = [(a, a) for a in t.arms(sweep, task)] + [(r, _reference_label(r)) for r in t.references(sweep, task)]
+        rows += [[task, label, *(cell(task, arm, s) for s in solvers)] for arm, label in arms
+                 if any((sweep, task, arm, s) in t.plan_time for s in solvers)]
+    if not rows:
+        return []
+    return ["Evaluation seconds per plan (candidates scored per second; plans made): each arm's evaluate jobs' "
+            "wall time over the plans their episodes made. It includes simulation, rendering and loading the "
+            "checkpoint, and jobs ran beside each other, so compare solvers within this table; "
+            "`bench/bench_solvers.py` times planning alone.", "",
+            *_table(["task", "variant", *solvers], rows)]
 
 
 def _solver_stage_table(t: Tables, sweep: str, solvers: list[str]) -> list[str]:
     """CEM-stage Spearman means (random / mid / elite) of every arm under each sampling solver it was
-    diagnosed with: how well the latent cost ranks each solver's own populations."""
+    diagnosed with, one row per real cost the task measures: how well the latent cost ranks each solver's
+    own populations."""
     stages = SPEARMAN_METRICS[1:]
     tasks = [task for task in t.tasks(sweep) if task not in SPEARMAN_EXCLUDED]
     shown = [s for s in solvers if any(t.units(sweep, task, stages[0], solver=s) for task in tasks)]
@@ -416,16 +445,19 @@ def _solver_stage_table(t: Tables, sweep: str, solvers: list[str]) -> list[str]:
         return []
     rows = []
     for task in tasks:
+        costs = _real_costs(t, sweep, task, stages)
         for arm in t.arms(sweep, task):
-            cells = [[t.cell(sweep, task, m, arm, solver=s) for m in stages] for s in shown]
-            if any(c for cs in cells for c in cs):
-                rows.append([task, arm, *(" / ".join(_f(c["mean"], 3, True) if c else "-" for c in cs)
-                                          + (f" (n={cs[0]['n']})" if cs[0] else "") for cs in cells)])
+            for rc in costs:
+                cells = [[t.cell(sweep, task, m, arm, real_cost=rc, solver=s) for m in stages] for s in shown]
+                if any(c for cs in cells for c in cs):
+                    rows.append([task, _with_cost(arm, rc, costs),
+                                 *(" / ".join(_f(c["mean"], 3, True) if c else "-" for c in cs)
+                                   + (f" (n={cs[0]['n']})" if cs[0] else "") for cs in cells)])
     if not rows:
         return []
     return ["CEM-stage Spearman per solver (random / mid / elite: the solver's first round, its middle round and "
-            "its last round's elites, against the paper's real cost); paired tests: `orchestrator compare "
-            "--baseline-solver`.", "", *_table(["task", "variant", *shown], rows)]
+            "its last round's elites, against each real cost the task measures); paired tests: `orchestrator "
+            "compare --baseline-solver`.", "", *_table(["task", "variant", *shown], rows)]
 
 
 def _sigreg_section(t: Tables, sweep: str) -> list[str]:

@@ -56,6 +56,10 @@ def test_the_report_has_the_solver_table(grid_store):
     assert [ln.split(" | ")[1] for ln in rows[:3]] == ["lewm", "dalewm", "oracle (reference: ceiling)"]
     assert sum(1 for ln in rows if "| icem | " in ln and "n=4" in ln) == 3   # each paired with cem on 4 episodes
     assert "CEM-stage Spearman per solver" in section
+    timing = section.split("Evaluation seconds per plan")[1].split("CEM-stage Spearman per solver")[0]
+    timed = [ln for ln in timing.splitlines() if ln.startswith("| tworoom |")]
+    assert [ln.split(" | ")[1] for ln in timed] == ["lewm", "dalewm", "oracle (reference: ceiling)"]
+    assert all(ln.count(" plans)") == 2 for ln in timed)   # both solvers timed from the jobs' plans
 
 
 def test_compare_takes_a_solver_as_the_baseline(grid_store, capsys):

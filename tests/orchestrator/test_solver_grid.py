@@ -179,7 +179,11 @@ def _rng(*salt) -> np.random.Generator:
 
 
 def _success(job, p: float, *salt) -> StageResult:
-    return success_stage(job, _rng(*salt), p)
+    """Success at rate ``p``; a solved episode succeeds at raw step 3 (inside its first plan), an unsolved one
+    runs to the budget (50 raw steps: two plans of 5 blocks of 5 steps)."""
+    r = success_stage(job, _rng(*salt), p)
+    r.add_array("steps_to_success", ("eval_seed", "episode"), np.where(r.arrays["success"][1] > 0, 3, -1))
+    return r
 
 
 def _cem_stage(kind: str, train) -> StageResult:
@@ -281,6 +285,37 @@ def test_the_report_shows_the_solver_table_and_keeps_its_other_tables_on_the_pri
            and r["solver"] == "cem"]
     assert f"{np.mean([r['value'] for r in cem]):.1f}" in lewm               # the primary solver's success
     assert "are under `cem`" in text.split("### Tests and Holm family")[1]
+
+
+def test_episode_plans_counts_the_plans_an_episode_made_before_success_or_the_budget():
+    from orchestrator.plan_times import episode_plans
+
+    # 25 raw steps per plan (5 blocks of 5): success at 10 -> 1, 25 -> 1, 26 -> 2, never -> budget 50 -> 2
+    assert episode_plans(np.array([[10, -1], [26, 25]]), budget=50, receding_horizon=5) == 6
+    assert episode_plans(np.array([[1, -1]]), budget=60, receding_horizon=2) == 1 + 6
+
+
+def test_the_solver_table_shows_seconds_per_plan_from_the_jobs_time_and_plans(grid_store, tmp_path):
+    from orchestrator.plan_times import plan_times
+
+    assert (CEMConfig(**CEM).receding_horizon, MPPIConfig(**CEM).receding_horizon) == (5, 5)
+    assert parse_sweep(TWO, "t.yaml").evaluate.budget == 50
+    times = plan_times(grid_store)
+    assert {k[2:] for k in times} == {(a, s) for a in ("lewm", "dalewm", "oracle") for s in ("cem", "mppi")}
+    for (sweep, task, arm, solver), t in times.items():
+        rows = [r for r in load_rows(grid_store) if r["metric"] == "online_success" and r["variant"] == arm
+                and r["solver"] == solver]
+        solved = sum(r["value"] / 100.0 * r["n"] for r in rows)
+        episodes = sum(r["n"] for r in rows)
+        assert t.jobs == len(rows) == (1 if arm == "oracle" else 3)
+        assert t.plans == round(solved * 1 + (episodes - solved) * 2)      # 1 plan when solved, else 2
+        assert t.per_plan == pytest.approx(0.1 * t.jobs / t.plans)          # the synthetic jobs took 0.1 s
+    text = write_report(grid_store, tmp_path / "r").read_text()
+    section = text.split("Evaluation seconds per plan")[1].split("CEM-stage Spearman per solver")[0]
+    lewm = times[("grid", "pusht", "lewm", "mppi")]
+    cell = f"{lewm.per_plan:.2f} s ({32 / lewm.per_plan:,.0f}/s; {lewm.plans} plans)"
+    assert any(ln.startswith("| pusht | lewm |") and ln.rstrip(" |").endswith(cell) for ln in section.splitlines())
+    assert "| pusht | oracle (reference: ceiling) |" in section and "greedy" not in section
 
 
 def test_compare_cli_takes_a_baseline_solver_and_refuses_unknown_ones(grid_store, capsys):
