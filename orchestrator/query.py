@@ -428,8 +428,9 @@ class CompareRow:
 
 
 def compare(store: ResultStore, baseline: str, metric: str | None = None,
-            family: tuple[str, ...] = ()) -> list[CompareRow]:
-    """Every arm against the ``baseline`` variant, per (sweep, task, epoch, metric, real cost) table.
+            family: tuple[str, ...] = (), sweeps: list[str] | None = None) -> list[CompareRow]:
+    """Every arm against the ``baseline`` variant, per (sweep, task, epoch, metric, real cost) table, of
+    every sweep or of ``sweeps`` only.
 
     Arms without a training seed (the references) are left out. Holm's correction runs across one family:
     every row returned (``family=()``), or each group of rows sharing the ``family`` columns (the report
@@ -438,6 +439,8 @@ def compare(store: ResultStore, baseline: str, metric: str | None = None,
     rows = []
     arm_of = arm_values(store)
     for (sweep, task, epoch, m), all_arms in sorted(unit_samples(store, metric).items(), key=lambda kv: repr(kv[0])):
+        if sweeps is not None and sweep not in sweeps:
+            continue
         for rc, rc_arms in sorted(by_real_cost(all_arms).items(), key=lambda kv: repr(kv[0])):
             for solver, arms in sorted(by_solver(rc_arms).items(), key=lambda kv: repr(kv[0])):
                 arms = {a: u for a, u in arms.items() if has_training_seed(u)}
@@ -460,10 +463,10 @@ def compare(store: ResultStore, baseline: str, metric: str | None = None,
 
 
 def compare_solvers(store: ResultStore, baseline_solver: str, metric: str | None = None,
-                    family: tuple[str, ...] = ()) -> list[CompareRow]:
-    """Every solver against ``baseline_solver``, per (sweep, task, epoch, metric, real cost, arm): the
-    units of one checkpoint (training seed and episode, or pair) planned by both solvers; the oracle is
-    paired like an arm (on its episodes, without a training seed).
+                    family: tuple[str, ...] = (), sweeps: list[str] | None = None) -> list[CompareRow]:
+    """Every solver against ``baseline_solver``, per (sweep, task, epoch, metric, real cost, arm) of every
+    sweep or of ``sweeps`` only: the units of one checkpoint (training seed and episode, or pair) planned
+    by both solvers; the oracle is paired like an arm (on its episodes, without a training seed).
 
     Metrics that use no solver (plan_real, probes, ...) and arms planned by the baseline solver alone
     have nothing to pair; an arm planned without the baseline solver is a row with ``error`` set. Holm
@@ -473,6 +476,8 @@ def compare_solvers(store: ResultStore, baseline_solver: str, metric: str | None
     arm_of = arm_values(store)
     order = lambda arm: (0, arm_of[arm].sort_key(), arm) if arm in arm_of else (1, (), arm)  # noqa: E731
     for (sweep, task, epoch, m), all_arms in sorted(unit_samples(store, metric).items(), key=lambda kv: repr(kv[0])):
+        if sweeps is not None and sweep not in sweeps:
+            continue
         for rc, rc_arms in sorted(by_real_cost(all_arms).items(), key=lambda kv: repr(kv[0])):
             per_arm: dict[str, dict[str, dict]] = defaultdict(dict)
             for solver, arms in by_solver(rc_arms).items():
@@ -524,7 +529,9 @@ def describe_family(rows: list[CompareRow]) -> str:
     def count(items, noun):
         return f"{len(items)} {noun}{'s' * (len(items) != 1)} ({', '.join(map(str, items))})"
 
-    parts = [count(metrics, "metric"), count(epochs, "epoch"), count(variants, "variant")]
+    sweeps = sorted({r.sweep for r in done})
+    parts = [count(sweeps, "sweep")] if len(sweeps) > 1 else []  # sweeps sharing a store can list one job twice
+    parts += [count(metrics, "metric"), count(epochs, "epoch"), count(variants, "variant")]
     if by_solver_rows or len(solvers) > 1:
         parts.append(count(solvers, "solver"))
     if costs := sorted({r.real_cost for r in done if r.real_cost is not None}):

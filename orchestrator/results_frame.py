@@ -41,15 +41,16 @@ class StoreReader:
 
 
     def compare(self, baseline: str | None = None, metric: str | None = None, *,
-                baseline_solver: str | None = None) -> pd.DataFrame:
+                baseline_solver: str | None = None, sweeps: list[str] | None = None) -> pd.DataFrame:
         """``orchestrator compare --format csv`` as a DataFrame: one row per (sweep, task, epoch, metric,
         real cost, variant, solver), every variant paired against the ``baseline`` variant (per solver) or,
         with ``baseline_solver`` instead, every solver against that solver (per variant and the oracle);
-        Holm across the whole frame; a table that could not be paired is a row with ``error`` set."""
+        of every sweep or of ``sweeps`` only; Holm across the whole frame; a table that could not be paired
+        is a row with ``error`` set."""
         if (baseline is None) == (baseline_solver is None):
             raise ValueError("give exactly one of baseline (a variant) and baseline_solver (a solver label)")
-        found = (compare(self.store, baseline, metric) if baseline is not None
-                 else compare_solvers(self.store, baseline_solver, metric))
+        found = (compare(self.store, baseline, metric, sweeps=sweeps) if baseline is not None
+                 else compare_solvers(self.store, baseline_solver, metric, sweeps=sweeps))
         rows = [r.to_dict() for r in found]
         frame = pd.DataFrame([[r.get(c) for c in COMPARE_COLUMNS] for r in rows], columns=list(COMPARE_COLUMNS),
                              dtype=object)

@@ -5,7 +5,9 @@ them; ``--baseline-solver S`` pairs every solver with the baseline solver, per v
 oracle), on the units of the same episodes (or pairs) and checkpoint. With two or more training seeds
 the primary test is across seeds (per-seed means paired by seed, cluster bootstrap CI over training seed
 and trajectory); with one it is per unit and says that it covers evaluation variation only. Holm's
-correction runs across the whole printed table.
+correction runs across the whole printed table. Sweeps that share a store share jobs (a planners sweep
+reuses its CPU experiment's CEM evaluations), and each sweep lists its results, so ``--sweep`` keeps one
+sweep's rows and its own Holm family.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ def register(sub) -> None:
                                "on the same episodes and checkpoint: a solver label of the store's rows "
                                "(the query's solver column, e.g. cem, icem, cem(goal_start))")
     p.add_argument("--metric", default=None)
+    p.add_argument("--sweep", action="append", default=None,
+                   help="only these sweeps' results (repeatable); Holm runs across what is printed")
     p.add_argument("--format", default="table", choices=("table", "json", "csv"))
     p.set_defaults(run=run)
 
@@ -32,19 +36,20 @@ def register(sub) -> None:
 def run(args) -> int:
     from dalewm.errors import InputError
     from orchestrator import open_store
-    from orchestrator.commands.query import check_metric
+    from orchestrator.commands.query import check_metric, check_sweeps
     from orchestrator.query import arm_values, compare, compare_solvers, format_compare
     from orchestrator.store import ResultStore
     from orchestrator.sweep import VARIANT_WEIGHTS
 
     store = ResultStore(args.store)
+    check_sweeps(store, args.sweep)
     if args.baseline_solver is not None:
         frame = open_store(args.store).frame()
         present = sorted({s for s in frame["solver"] if s is not None})
         if args.baseline_solver not in present:
             raise InputError("--baseline-solver", args.baseline_solver,
                              f"no results of this solver in the store; solvers there: {', '.join(present) or 'none'}")
-        rows = compare_solvers(store, args.baseline_solver, args.metric)
+        rows = compare_solvers(store, args.baseline_solver, args.metric, sweeps=args.sweep)
         if not rows and args.metric is not None:
             check_metric(frame, args.metric)
             planned = sorted(set(frame[frame["solver"].notna()]["metric"]))
@@ -59,7 +64,7 @@ def run(args) -> int:
     if args.baseline not in present:  # a valid name with no results would give a table of "no results"
         raise InputError("--baseline", args.baseline,
                          f"no results of this variant in the store; variants there: {', '.join(present) or 'none'}")
-    rows = compare(store, args.baseline, args.metric)
+    rows = compare(store, args.baseline, args.metric, sweeps=args.sweep)
     if not rows and args.metric is not None:
         frame = open_store(args.store).frame()
         check_metric(frame[frame["train_seed"].notna()], args.metric)  # only trained arms are compared

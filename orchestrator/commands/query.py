@@ -36,6 +36,16 @@ def check_metric(frame, metric: str | None, flag: str = "--metric") -> None:
         raise InputError(flag, metric, f"no such metric in the store; known: {_listing(frame['metric'])}")
 
 
+def check_sweeps(store, names: list[str] | None, flag: str = "--sweep") -> None:
+    """Refuse a sweep name the store does not hold (``report --sweep``, ``compare --sweep``)."""
+    from dalewm.errors import InputError
+
+    known = {s["name"] for s in store.sweeps()}
+    for name in names or []:
+        if name not in known:
+            raise InputError(flag, name, f"no such sweep in the store; known: {', '.join(sorted(known)) or 'none'}")
+
+
 def check_selection(reader, metric: str | None, where: list[str]) -> None:
     """Why a query came back empty, when it is bad input: a metric or a ``--where`` value that no row
     of the store has (each filter alone). A combination of known values that matches nothing is a

@@ -19,17 +19,14 @@ def run(args) -> int:
 
     from dalewm.errors import InputError
     from orchestrator.cli import check_output_dir
+    from orchestrator.commands.query import check_sweeps
     from orchestrator.report import write_report
     from orchestrator.store import ResultStore
 
     store = ResultStore(args.store)
     out = Path(args.out)
     check_output_dir("--out", args.out)  # before the report is computed, not a traceback when it is written
-    names = {s["name"] for s in store.sweeps()}
-    for name in args.sweep or []:
-        if name not in names:
-            raise InputError("--sweep", name,
-                             f"no such sweep in the store; known: {', '.join(sorted(names)) or 'none'}")
+    check_sweeps(store, args.sweep)
     created = not out.exists()
     try:
         path = write_report(store, out, args.sweep)

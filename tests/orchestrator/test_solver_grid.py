@@ -343,6 +343,31 @@ def test_compare_cli_takes_a_baseline_solver_and_refuses_unknown_ones(grid_store
         open_store(grid_store.root).compare("lewm", baseline_solver="cem")
 
 
+def test_compare_takes_one_sweep_of_a_store_that_two_sweeps_share(tmp_path, capsys):
+    from orchestrator import open_store
+    from orchestrator.cli import main
+
+    store = fill_grid(tmp_path / "s")
+    alone = {**TWO, "name": "grid_cem", "evaluate": {**TWO["evaluate"], "solver": CEM}}
+    graph = expand(parse_sweep(alone, "cem.yaml"))
+    assert {j.id for j in graph.jobs if j.kind != "aggregate"} <= set(store.records())  # every job is done
+    store.write_sweep(graph, alone, "cem.yaml")
+    both = compare(store, "lewm", "online_success")
+    assert sorted((r.sweep, r.solver) for r in both) == [("grid", "cem"), ("grid", "mppi"), ("grid_cem", "cem")]
+    assert {r.comparison.family for r in both} == {3}
+    one = compare(store, "lewm", "online_success", sweeps=["grid"])
+    assert sorted(r.solver for r in one) == ["cem", "mppi"] and {r.comparison.family for r in one} == {2}
+    assert "2 sweeps (grid, grid_cem)" in format_compare(both, "table")
+    assert main(["compare", "--store", str(store.root), "--baseline-solver", "cem", "--sweep", "grid",
+                 "--metric", "online_success", "--format", "json"]) == 0
+    assert {d["sweep"] for d in json.loads(capsys.readouterr().out)} == {"grid"}
+    frame = open_store(store.root).compare("lewm", "online_success", sweeps=["grid_cem"])
+    assert list(frame["sweep"]) == ["grid_cem"] and list(frame["family"]) == [1]
+    assert main(["compare", "--store", str(store.root), "--baseline", "lewm", "--sweep", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--sweep: nope: no such sweep in the store; known: grid, grid_cem" in err
+
+
 def test_references_are_planned_once_per_solver_in_a_grid():
     graph = expand(parse_sweep(dict(TWO), "grid.yaml"))
     refs = [j for j in graph.of_kind("evaluate") if is_reference_job(j)]
