@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dalewm.planning.actions import FRAMESKIP
+from orchestrator.cost_estimate import plans_per_episode
+from orchestrator.job_graph import job_config
 from orchestrator.query import _units
 from orchestrator.store import ResultStore
 
@@ -29,28 +30,31 @@ class PlanTime:
         return self.seconds / self.plans if self.plans else math.nan
 
 
-def episode_plans(steps_to_success: np.ndarray, budget: int, receding_horizon: int) -> int:
-    """The plans an evaluation's episodes made: each plan executes ``receding_horizon`` blocks of
-    ``FRAMESKIP`` raw steps, a solved episode (steps > 0) stops at its success step, an unsolved one at
-    the budget."""
-    steps = np.where(np.asarray(steps_to_success) > 0, steps_to_success, budget)
-    return int(np.ceil(steps / (receding_horizon * FRAMESKIP)).sum())
+def episode_plans(steps_to_success: np.ndarray, budget: int, solver) -> int:
+    """The plans an evaluation's episodes made: a solved episode (steps > 0) plans until its success step,
+    an unsolved one until the budget (``cost_estimate.plans_per_episode``, the estimate's own rule)."""
+    return sum(plans_per_episode(int(s) if s > 0 else budget, solver) for s in np.ravel(steps_to_success))
 
 
-def plan_times(store: ResultStore, sweeps: list[str] | None = None) -> dict[tuple[str, str, str, str], PlanTime]:
+def plan_times(store: ResultStore, sweeps: list[str] | None = None,
+               units: list | None = None) -> dict[tuple[str, str, str, str], PlanTime]:
     """(sweep, task, arm, solver label) -> its evaluate jobs' time and plans, over training seeds and epochs;
-    evaluations without a solver (references that do not plan) or without stored steps are left out."""
+    evaluations without a solver (references that do not plan) or without stored steps are left out.
+    ``units``: ``orchestrator.query._units(store)`` when the caller has read it already."""
     out: dict[tuple[str, str, str, str], PlanTime] = {}
-    for unit, job, rec in _units(store):
+    plans: dict[str, int | None] = {}   # job id -> its plans: a job two sweeps share is read once
+    for unit, job, rec in _units(store) if units is None else units:
         if job["kind"] != "evaluate" or unit.solver is None or (sweeps is not None and unit.sweep not in sweeps):
             continue
-        stage = store.stage(job["id"], "evaluate")
-        if "steps_to_success" not in stage.arrays or not rec.get("duration_s"):
+        if job["id"] not in plans:
+            stage = store.stage(job["id"], "evaluate")
+            c = job_config(job["kind"], job["config"])
+            plans[job["id"]] = (episode_plans(stage.arrays["steps_to_success"][1], c.budget, c.solver)
+                                if "steps_to_success" in stage.arrays else None)
+        if plans[job["id"]] is None or not rec.get("duration_s"):
             continue
-        c = job["config"]
         t = out.setdefault((unit.sweep, unit.task, unit.arm, unit.solver), PlanTime())
         t.jobs += 1
-        t.plans += episode_plans(stage.arrays["steps_to_success"][1], int(c["budget"]),
-                                 int(c["solver"]["receding_horizon"]))
+        t.plans += plans[job["id"]]
         t.seconds += float(rec["duration_s"])
     return out

@@ -82,7 +82,8 @@ class Tables:
         self.samples = {k: v for k, v in unit_samples(store).items() if sweeps is None or k[0] in sweeps}
         self.arm_of = arm_values(store)
         self.stage_metrics: dict[str, dict[str, None]] = defaultdict(dict)  # stage -> its metrics, in stored order
-        for unit, job, rec in _units(store):
+        units = _units(store)
+        for unit, job, rec in units:
             if job["kind"] != "train" and (sweeps is None or unit.sweep in sweeps):
                 for stage, metrics in rec.get("metrics", {}).items():
                     self.stage_metrics[stage].update(dict.fromkeys(metrics))
@@ -105,6 +106,7 @@ class Tables:
                 self.last_epoch[key] = epoch
             self.last_epoch.setdefault(key, epoch)
         self._solver_tables(store, sweeps)
+        self.plan_time = plan_times(store, sweeps, units)
 
     def _solver_tables(self, store: ResultStore, sweeps: list[str] | None) -> None:
         """Per sweep: its primary solver, its evaluation solvers in grid order with their budgets, and the
@@ -118,7 +120,6 @@ class Tables:
         self.budget: dict[tuple[str, str], int] = {}   # (sweep, solver) -> candidates scored per plan
         self.solver_compare: dict[tuple, CompareRow] = {}
         self.solver_family: dict[tuple, list[CompareRow]] = defaultdict(list)
-        self.plan_time = plan_times(store, sweeps)
         adapter = TypeAdapter(SolverConfig)
         for record in store.sweeps():
             name = record["name"]

@@ -151,7 +151,7 @@ class Scheduler:
                  order: Sequence[str] | None = None):
         self.graph, self.store, self.runners = graph, store, runners
         # the order ready jobs start in (orchestrator.job_priority.start_order); default the graph's
-        by_id = {j.id: j for j in graph.jobs}
+        by_id = graph.by_id()
         self.order = [by_id[i] for i in order] if order is not None else list(graph.jobs)
         if len(self.order) != len(by_id) or {j.id for j in self.order} != set(by_id):
             raise ValueError("order must name every job of the graph once")

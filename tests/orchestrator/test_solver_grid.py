@@ -291,8 +291,8 @@ def test_episode_plans_counts_the_plans_an_episode_made_before_success_or_the_bu
     from orchestrator.plan_times import episode_plans
 
     # 25 raw steps per plan (5 blocks of 5): success at 10 -> 1, 25 -> 1, 26 -> 2, never -> budget 50 -> 2
-    assert episode_plans(np.array([[10, -1], [26, 25]]), budget=50, receding_horizon=5) == 6
-    assert episode_plans(np.array([[1, -1]]), budget=60, receding_horizon=2) == 1 + 6
+    assert episode_plans(np.array([[10, -1], [26, 25]]), budget=50, solver=CEMConfig(receding_horizon=5)) == 6
+    assert episode_plans(np.array([[1, -1]]), budget=60, solver=CEMConfig(receding_horizon=2)) == 1 + 6
 
 
 def test_the_solver_table_shows_seconds_per_plan_from_the_jobs_time_and_plans(grid_store, tmp_path):
