@@ -13,12 +13,13 @@ export OMP_WAIT_POLICY ?= PASSIVE
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml tools/system-deps.sh
+$(STAMP): pyproject.toml tools/system-deps.sh dalewm/_mkl_vendor.c
 	tools/system-deps.sh
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check --upgrade pip
 	$(PY) -m pip install -q --disable-pip-version-check torch==2.13.0
 	$(PY) -m pip install -q --disable-pip-version-check -e '.[test]'
+	$(VENV)/bin/orchestrator numerics   # probes, once, which matmul path this machine runs (dalewm/numerics.py)
 	touch $(STAMP)
 
 test: $(STAMP)

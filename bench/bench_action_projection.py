@@ -26,6 +26,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
+import dalewm  # noqa: E402,F401  - chooses the matmul path (dalewm/numerics.py) before torch loads
 import torch  # noqa: E402
 
 from dalewm.data.collect import CollectConfig, chunk_indices, collect_range, write_dataset  # noqa: E402

@@ -59,6 +59,7 @@ if ARGS is not None:
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 
 import numpy as np  # noqa: E402
+import dalewm  # noqa: E402,F401  - chooses the matmul path (dalewm/numerics.py) before torch loads
 import torch  # noqa: E402
 
 from dalewm.data.dataset import open_dataset  # noqa: E402

@@ -57,6 +57,7 @@ if ARGS is not None:
     _set_threads(ARGS.threads, ARGS.omp_wait.upper())
 
 import numpy as np  # noqa: E402
+import dalewm  # noqa: E402,F401  - chooses the matmul path (dalewm/numerics.py) before torch loads
 import torch  # noqa: E402
 from torch.utils.flop_counter import FlopCounterMode  # noqa: E402
 
@@ -136,7 +137,8 @@ def main(args) -> int:
     cfg = CEMConfig(samples=args.samples, iterations=args.iterations, elites=min(30, args.samples))
     print(f"device {device}, torch threads {torch.get_num_threads()} (OMP_WAIT_POLICY "
           f"{os.environ.get('OMP_WAIT_POLICY')}), CEM {cfg.samples} samples x {cfg.iterations} iteration(s), "
-          f"horizon {cfg.horizon}; each run is bracketed by a float32 2048^3 matmul reference")
+          f"horizon {cfg.horizon}; each run is bracketed by a float32 2048^3 matmul reference; matmul path "
+          f"{dalewm.numerics.path()} (bench/bench_numerics.py times both paths in one run)")
     rows = []
     for preset in args.presets:
         fast = build_model(preset, device)

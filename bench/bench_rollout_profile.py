@@ -87,6 +87,7 @@ if ARGS is not None:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # see bench/bench_planner.py
 
 import numpy as np  # noqa: E402
+import dalewm  # noqa: E402,F401  - chooses the matmul path (dalewm/numerics.py) before torch loads
 import torch  # noqa: E402
 from torch.profiler import ProfilerActivity, profile, record_function  # noqa: E402
 from torch.utils.flop_counter import FlopCounterMode  # noqa: E402

@@ -51,6 +51,7 @@ if ARGS is not None:
     sys.path.insert(0, str(ROOT))
     sys.path.insert(0, str(ROOT / "bench"))
 
+import dalewm  # noqa: E402,F401  - chooses the matmul path (dalewm/numerics.py) before torch loads
 import torch  # noqa: E402
 
 from bench_planner import make_requests  # noqa: E402  (random frames, unit action box)

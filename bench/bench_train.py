@@ -26,6 +26,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import dalewm  # noqa: E402,F401  - chooses the matmul path (dalewm/numerics.py) before torch loads
 import torch  # noqa: E402
 
 from dalewm.data.clips import ClipDataset  # noqa: E402
@@ -110,7 +111,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, variant {args.variant}, "
-              f"{args.steps} steps per measurement, best of {args.repeats}")
+              f"{args.steps} steps per measurement, best of {args.repeats}; matmul path {dalewm.numerics.path()} "
+              f"(bench/bench_numerics.py times both paths in one run)")
         print("clips/s per wall second and per CPU second (best run of each); Lightning / plain per CPU second: "
               "of the best runs, and the median (all) of the alternating pairs")
         print(f"{'preset':8s} {'params':>10s} {'batch':>5s} | {'wall: light':>10s} {'plain':>10s} | "

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from dalewm import numerics
 from dalewm.data.clips import ClipDataset
 from dalewm.data.dataset import Dataset, Split, open_dataset, split_episodes
 from dalewm.data.normalization import NormStats
@@ -225,7 +226,7 @@ def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, on_epoch: Callable[[dic
         "raw_action_dim": ds.raw_action_dim, "train_clips": len(train_clips),
         "val_clips": len(val_clips) if val_clips is not None else 0, "steps_per_epoch": steps_per_epoch,
         "total_schedule_steps": total_steps, "warmup_steps": warmup_steps, "device": device, "precision": precision,
-        "split": split.to_dict(), "code_version": code_version(),
+        "split": split.to_dict(), "code_version": code_version(), "numerics": numerics.path(),
         "init_fingerprint": model.fingerprint(), "head_init_fingerprints": {
             name: state_fingerprint(head.state_dict()) for name, head in model.heads.items()},
     }
@@ -294,7 +295,7 @@ def _result(cfg: TrainConfig, resolved: dict, recorder: EpochRecorder, out: Path
         "variant": cfg.variant, "preset": cfg.preset, "alpha": resolved["weights"]["alpha"],
         "beta": resolved["weights"]["beta"], "lambda_sig": resolved["weights"]["lambda_sig"], "seed": cfg.seed,
         "split_seed": cfg.split_seed, "task": resolved["task"], "dataset": resolved["dataset"],
-        "code_version": resolved["code_version"], "wall_seconds": wall,
+        "code_version": resolved["code_version"], "wall_seconds": wall, "numerics": resolved["numerics"],
         "checkpoints": {str(e): str(p) for e, p in recorder.checkpoints.items()},
         # throughput is a measurement of the machine, not a result: attrs, so reruns store equal arrays
         "epoch_clips_per_second": [float(r["clips_per_second"]) for r in rows],

@@ -4,6 +4,8 @@ In Python, ``orchestrator.open_store(path).frame()`` is a store's rows as a pand
 ``.compare(baseline)`` its paired tests.
 """
 
+import dalewm  # noqa: F401  - chooses the matmul path before anything imports torch
+
 
 def open_store(path):
     """A result store opened for reading: ``.frame(metric=None, **where)`` gives its rows and

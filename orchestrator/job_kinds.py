@@ -92,7 +92,10 @@ def _train_progress(live: dict | None) -> str:
     """What a running training job shows: the newest record its task sent (``ProgressBoard``)."""
     if not live:
         return "starting"
-    return f"epoch {live['epoch']}/{live['epochs']} step {live['step']}/{live['steps']} loss {live['loss']:.4g}"
+    line = f"epoch {live['epoch']}/{live['epochs']} step {live['step']}/{live['steps']} loss {live['loss']:.4g}"
+    if "steps_per_second" in live:   # the epoch's rate so far, and whether the training had its cores
+        line += f" {live['steps_per_second']:.2f} steps/s cpu {live['cpu_share']:.2f}"
+    return line
 
 
 def run_train(job: Job, ctx: JobContext, resources: Resources) -> Outcome:

@@ -41,6 +41,10 @@ class Outcome:
     outputs: dict = field(default_factory=dict)
     device: str | None = None
 
+    def numerics(self) -> str | None:
+        """The matmul path its model work ran on (a stage's ``numerics`` attribute), None without model work."""
+        return next((s.attrs["numerics"] for s in self.stages if s.attrs.get("numerics")), None)
+
 
 @dataclass(frozen=True)
 class Demand:
@@ -323,7 +327,7 @@ class Scheduler:
         record = JobRecord(
             id=job.id, kind=str(job.kind), label=job.label, config=job.config.to_dict(), deps=list(job.deps), state=state,
             started=started, finished=now(), duration_s=round(dt, 3), error=error,
-            provenance=provenance(outcome.device if outcome else None),
+            provenance=provenance(outcome.device if outcome else None, outcome.numerics() if outcome else None),
             outputs=self.store.stored_paths(outcome.outputs) if outcome else {},
         )
         self.store.writer.add(record, outcome.stages if outcome else [])

@@ -106,8 +106,9 @@ def now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()) + f".{int(time.time() * 1000) % 1000:03d}Z"
 
 
-def provenance(device: str | None = None) -> dict:
-    """Where and with what a result was computed."""
+def provenance(device: str | None = None, numerics: str | None = None) -> dict:
+    """Where and with what a result was computed; ``numerics``: the matmul path of the process that ran the
+    job's model work (``dalewm.numerics``), None for jobs without any."""
     from importlib import metadata
 
     from dalewm.version import code_version, git_commit
@@ -119,7 +120,8 @@ def provenance(device: str | None = None) -> dict:
         except metadata.PackageNotFoundError:
             versions[pkg] = None
     return {"git_commit": git_commit(), "code_version": code_version(), "packages": versions,
-            "python": platform.python_version(), "host": socket.gethostname(), "device": device or "cpu"}
+            "python": platform.python_version(), "host": socket.gethostname(), "device": device or "cpu",
+            "numerics": numerics}
 
 
 @dataclass

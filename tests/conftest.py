@@ -8,6 +8,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+import dalewm  # noqa: E402,F401  - chooses the matmul path (dalewm/numerics.py) before any test imports torch
 import pytest  # noqa: E402
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 
+import dalewm  # noqa: F401  - chooses the matmul path (dalewm/numerics.py) before torch loads
 import numpy as np
 import torch
 from scipy.stats import spearmanr

@@ -110,8 +110,12 @@ def run_diagnostics(model_spec: dict, dataset: str | Dataset, which: Sequence[st
         task = make(ds.task, resolution=ds.resolution)
         try:
             subject = subject_for(ds, info, task, int(spec.get("split_seed", 0)))
-            return run_suite(which, ServerModel(server, model_key), SimWorkersWorld(sim_workers, ds.task, task),
-                             subject, cfg, progress)
+            results = run_suite(which, ServerModel(server, model_key), SimWorkersWorld(sim_workers, ds.task, task),
+                                subject, cfg, progress)
+            path = ray.get(server.ready.remote()).get("numerics")   # the model server's matmul path
+            for stage in results.values():
+                stage.attrs["numerics"] = path
+            return results
         finally:
             task.close()
     finally:

@@ -214,12 +214,14 @@ def evaluate(model_spec: dict, dataset_path, eval_seeds: Sequence[int] = (0, 1, 
         results = run_chunks(_chunks(specs, size), ds.resolution, submit, workers=workers,
                              max_failures=max_failures, name=name, progress=progress, report=report)
         report["server"] = ray.get(server.stats.remote())
+        numerics = report["server"].get("numerics")
     finally:
         if own_server:
             stop_model_server(server)
     report["wall_s"] = time.perf_counter() - t0
     out = _stage_result(spec_record(model_spec, info), ds, split, seeds, episodes, plan, results, solver, budget)
     out.attrs["warm_start"] = bool(warm_start)
+    out.attrs["numerics"] = numerics   # the model server's matmul path (dalewm.numerics)
     return out
 
 

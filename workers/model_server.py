@@ -42,6 +42,7 @@ import numpy as np
 import ray
 import torch
 
+from dalewm import numerics
 from dalewm.observations import Observations
 from dalewm.planning.solver import check_snapshot_rounds
 from dalewm.planning.solvers import SolverConfig, needs_gradient
@@ -120,6 +121,7 @@ class ModelServer:
     async def ready(self) -> dict:
         """Returns once the constructor has run (models loaded): the device and the model keys."""
         return {"device": str(self.device), "models": list(self._models), "pid": os.getpid(), "started": self.started,
+                "numerics": numerics.path(),
                 "threads": torch.get_num_threads(), "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY")}
 
     async def info(self, key: str) -> ModelInfo:
@@ -276,6 +278,7 @@ class ModelServer:
         lat = np.asarray(self._latencies) if self._latencies else np.zeros(1)
         return {
             "device": str(self.device), "gpu_ids": self.gpu_ids, "pid": os.getpid(), "started": self.started,
+            "numerics": numerics.path(),
             "requests_per_call": self._per_call, "max_batch": self.max_batch, "max_wait_ms": self.max_wait * 1000.0,
             "plans_served": self._plans, "batches": batches,
             "batch_size_histogram": dict(sorted(self._batch_sizes.items())),

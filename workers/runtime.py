@@ -8,6 +8,9 @@ from dalewm.errors import InputError
 
 OBJECT_STORE_BYTES = 512 * 1024 * 1024
 STARTS = 3  # tries to start the embedded runtime (Ray gives its raylet a fixed 30 s to register)
+# Every worker process of this driver's job chooses its matmul path first thing (dalewm/numerics.py): Ray
+# rebuilds actor classes and remote functions by value, which imports torch before any of our modules.
+JOB_RUNTIME_ENV = {"worker_process_setup_hook": "dalewm.numerics.activate"}
 
 
 def init_ray(num_cpus: int | None = None, address: str | None = None, num_gpus: int | None = None):
@@ -28,7 +31,7 @@ def init_ray(num_cpus: int | None = None, address: str | None = None, num_gpus: 
         os.environ.setdefault("RAY_BACKEND_LOG_LEVEL", "error")
         try:
             ray.init(address=address, include_dashboard=False, log_to_driver=True,
-                     logging_level="ERROR")
+                     logging_level="ERROR", runtime_env=JOB_RUNTIME_ENV)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise InputError("--address", address, f"cannot join a Ray cluster there ({exc.__class__.__name__})") from exc
         return ray
@@ -40,7 +43,7 @@ def init_ray(num_cpus: int | None = None, address: str | None = None, num_gpus: 
             # address="local": always a new runtime, never a cluster that happens to run on this machine
             ray.init(address="local", num_cpus=cpus, num_gpus=num_gpus if num_gpus is not None else _local_gpus(),
                      include_dashboard=False, object_store_memory=OBJECT_STORE_BYTES, logging_level="ERROR",
-                     log_to_driver=True, configure_logging=True)
+                     log_to_driver=True, configure_logging=True, runtime_env=JOB_RUNTIME_ENV)
             return ray
         except Exception as exc:  # noqa: BLE001 - only Ray's start-up timeout is retried
             if "timed out during startup" not in str(exc) or attempt == STARTS - 1:

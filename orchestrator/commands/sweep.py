@@ -92,6 +92,24 @@ def sweep_files(path: str) -> list:
     return files
 
 
+def mixed_numerics(graph, records: dict, current: str) -> str | None:
+    """A warning when finished jobs of ``graph`` ran their model work on another matmul path than
+    ``current`` (dalewm.numerics): the two agree to float32 rounding, not bit for bit, so a resumed sweep
+    would mix numbers that a rerun from scratch on one path would not give."""
+    others: dict[str, int] = {}
+    for job in graph.jobs:
+        rec = records.get(job.id) or {}
+        ran = (rec.get("provenance") or {}).get("numerics")
+        if rec.get("state") == "done" and ran and ran != current:
+            others[ran] = others.get(ran, 0) + 1
+    if not others:
+        return None
+    before = ", ".join(f"{n} on {p!r}" for p, n in sorted(others.items()))
+    return (f"orchestrator: sweep {graph.sweep.name!r} mixes matmul paths: finished jobs ran {before}, this run "
+            f"uses {current!r} (the paths agree to float32 rounding, not bit for bit; DALEWM_FAST_MATMUL=0 or 1 "
+            f"picks one, see dalewm/numerics.py)")
+
+
 def execute(graph, store, ray, definition: dict, source: str, stream=None, halt=None):
     """Run ``graph`` on the initialised ``ray`` into ``store``; returns the scheduler's RunSummary.
     ``halt()`` returning a reason stops admitting jobs (the store's lock was lost)."""
@@ -168,6 +186,13 @@ def run(args) -> int:
             more = f" and {len(removed) - 3} more" if len(removed) > 3 else ""
             sys.stderr.write(f"orchestrator: removed {len(removed)} leftovers of dead runs from {store.root}: "
                              f"{', '.join(sorted(removed)[:3])}{more}\n")
+        from dalewm import numerics
+
+        records = store.records()
+        for _, _, graph in runs:
+            warning = mixed_numerics(graph, records, numerics.path())
+            if warning:
+                sys.stderr.write(warning + "\n")
         for path, sweep, graph in runs:   # in file order: a later file reuses the jobs an earlier one ran
             summaries.append((graph, execute(graph, store, ray, sweep.to_dict(), str(path), halt=lambda: lock.lost)))
             if summaries[-1][1].halted:

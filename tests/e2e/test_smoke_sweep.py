@@ -47,6 +47,36 @@ def test_every_job_is_done_and_every_array_opens_with_xarray(smoke_store):
         assert len(pairs) == 1  # every variant, epoch and reference ran the same episodes
 
 
+def test_every_job_with_model_work_records_the_matmul_path_its_workers_ran(smoke_store):
+    from dalewm import numerics
+
+    records = ResultStore(smoke_store).records().values()
+    model_jobs = [r for r in records if r["kind"] in ("train", "diagnose")
+                  or (r["kind"] == "evaluate" and r["config"].get("reference") is None)]
+    assert model_jobs
+    # the Ray workers (trainer, model servers) chose their path as this process did, before torch loaded
+    assert {r["provenance"]["numerics"] for r in model_jobs} == {numerics.path()}
+    # jobs without model work (collection, the report, the model-free references) record none
+    assert all(r["provenance"]["numerics"] is None for r in records if r["kind"] in ("collect", "aggregate")
+               or r["config"].get("reference") in ("greedy", "random"))
+
+
+def test_a_resumed_sweep_on_another_matmul_path_says_so(smoke_store):
+    from dalewm import numerics
+    from orchestrator.commands.sweep import mixed_numerics
+    from orchestrator.job_graph import expand
+    from orchestrator.sweep import load_sweep
+
+    graph = expand(load_sweep(REPO / "sweeps" / "smoke.yaml"))
+    records = ResultStore(smoke_store).records()
+    assert mixed_numerics(graph, records, numerics.path()) is None
+    other = numerics.DEFAULT if numerics.path() == numerics.OVERRIDE else numerics.OVERRIDE
+    ran = sum(1 for r in records.values() if (r["provenance"] or {}).get("numerics"))
+    warning = mixed_numerics(graph, records, other)
+    assert f"finished jobs ran {ran} on {numerics.path()!r}, this run uses {other!r}" in warning
+    assert "DALEWM_FAST_MATMUL" in warning and len(warning.splitlines()) == 1
+
+
 def test_the_report_is_written_with_tables_and_figures(smoke_store):
     report = smoke_store / "reports" / "smoke" / "report.md"
     text = report.read_text()
@@ -64,7 +94,8 @@ def test_the_report_is_written_with_tables_and_figures(smoke_store):
 def test_a_rerun_reuses_every_finished_job(smoke_store, capsys):
     before = {k: v["finished"] for k, v in ResultStore(smoke_store).records().items()}
     assert main(["sweep", str(REPO / "sweeps" / "smoke.yaml"), "--store", str(smoke_store)]) == 0
-    assert "0 jobs run" in capsys.readouterr().out
+    out = capsys.readouterr()
+    assert "0 jobs run" in out.out and "mixes matmul paths" not in out.err
     assert {k: v["finished"] for k, v in ResultStore(smoke_store).records().items()} == before
 
 

@@ -50,8 +50,15 @@ def test_progress_travels_through_ray_and_a_moved_run_is_still_the_same_run(ray_
     board = start_progress_board()
     cfg = _cfg(tiny_tworoom, tmp_path / "run", epochs=2)
     result = TrainResult.from_dict(ray_session.get(train_job.options(num_gpus=0).remote(cfg, board)))
-    assert latest_progress(board) == {"epoch": 2, "epochs": 2, "step": 2, "steps": 2,
-                                      "loss": pytest.approx(result.losses["loss_total"][-1], rel=1e-6)}
+    live = latest_progress(board)
+    rate, share = live.pop("steps_per_second"), live.pop("cpu_share")
+    assert live == {"epoch": 2, "epochs": 2, "step": 2, "steps": 2,
+                    "loss": pytest.approx(result.losses["loss_total"][-1], rel=1e-6)}
+    assert rate > 0 and share > 0   # the epoch's rate and the task's CPU seconds per wall second
+    from orchestrator.job_kinds import _train_progress
+
+    assert _train_progress(live | {"steps_per_second": 1.25, "cpu_share": 0.97}).endswith(
+        "step 2/2 loss %.4g 1.25 steps/s cpu 0.97" % live["loss"])
     assert not any(p.suffix in (".json",) and "progress" in p.name for p in (tmp_path / "run").iterdir())
     ray_session.kill(board)
     shutil.move(tmp_path / "run", tmp_path / "moved")
