@@ -34,7 +34,7 @@ from dalewm.planning.solvers import SolverConfig
 from dalewm.planning.evaluation import EvaluationConfig
 from dalewm.training.config import TrainConfig, TrainSettings
 from orchestrator.store import STORE_FORMAT
-from orchestrator.sweep import (DEFAULT_POLICY, VARIANT_WEIGHTS, WEIGHT_NAMES, Sweep, dataset_value,
+from orchestrator.sweep import (DEFAULT_POLICY, AnalysisSection, VARIANT_WEIGHTS, WEIGHT_NAMES, Sweep, dataset_value,
                                 preset_resolution, unfit, variant_settings)
 
 
@@ -137,10 +137,11 @@ class DiagnoseJob(Config):
 
 
 class AggregateJob(Config):
-    """The paired statistics and report of one sweep."""
+    """The paired statistics and report of one sweep; its primary endpoints decide the Holm family."""
 
     sweep: str
     baseline: str
+    analysis: AnalysisSection = Field(default_factory=AnalysisSection)
 
 
 CONFIG_TYPES: dict[JobKind, type[Config]] = {
@@ -263,7 +264,7 @@ def expand(sweep: Sweep) -> JobGraph:
             jobs.append(job)
             results.append(job.id)
     trains = [j.id for j in jobs if j.kind == JobKind.TRAIN]
-    jobs.append(_make(JobKind.AGGREGATE, AggregateJob(sweep=sweep.name, baseline=sweep.baseline),
+    jobs.append(_make(JobKind.AGGREGATE, AggregateJob(sweep=sweep.name, baseline=sweep.baseline, analysis=sweep.analysis),
                       tuple(trains + results), f"{sweep.name} aggregate"))
     return JobGraph(sweep, tuple(jobs), resolutions)
 

@@ -182,7 +182,8 @@ def run_aggregate(job: Job, ctx: JobContext, resources: Resources) -> Outcome:
     stage.add_array("solver", ("comparison",), np.asarray([r.solver or "" for r in rows], dtype=str))
     stage.add_array("test", ("comparison",), np.asarray([r.comparison.test for r in rows], dtype=str))
     for field in ("seeds", "n", "excluded", "mean", "baseline_mean", "diff", "ci_low", "ci_high", "p_t", "p_wilcoxon",
-                  "p_t_holm", "p_wilcoxon_holm", "unit_p_t", "unit_p_t_holm", "family"):
+                  "p_t_holm", "p_wilcoxon_holm", "unit_p_t", "unit_p_t_holm", "boot_ci_low", "boot_ci_high",
+                  "seed_diff_std", "family"):
         stage.add_array(field, ("comparison",), np.asarray([getattr(r.comparison, field) for r in rows], dtype=float))
     report = write_report(ctx.store, ctx.store.report_dir(name), sweeps=[name])
     ctx.store.publish_output(ctx.store.report_dir(name), last=())

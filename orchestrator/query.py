@@ -30,7 +30,7 @@ from pydantic import ValidationError
 from dalewm.diagnostics.config import SOLVER_DIAGNOSTICS, DiagnosticsConfig
 from dalewm.diagnostics.real_cost import diagnostic_of
 from dalewm.errors import InputError
-from orchestrator.stats import (ACROSS_SEEDS, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, Comparison,
+from orchestrator.stats import (ACROSS_SEEDS, MCNEMAR, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, Comparison,
                                 PairingError, adjust_family, compare_table, seeds_of, split_key, summarize)
 from orchestrator.store import DONE, ResultStore
 from orchestrator.job_graph import Arm, canonical_json, is_reference_job, solver_labels
@@ -543,11 +543,13 @@ def describe_family(rows: list[CompareRow]) -> str:
 COMPARE_COLUMNS = ("sweep", "task", "epoch", "metric", "real_cost", "variant", "solver", "baseline", "test", "seeds",
                    "n", "excluded", "mean", "std", "baseline_mean", "baseline_std", "std_over", "diff", "ci_low",
                    "ci_high", "t", "p_t", "p_wilcoxon", "p_t_holm", "p_wilcoxon_holm", "unit_p_t",
-                   "unit_p_wilcoxon", "unit_ci_low", "unit_ci_high", "unit_p_t_holm", "family", "note", "error")
+                   "unit_p_wilcoxon", "unit_ci_low", "unit_ci_high", "unit_p_t_holm", "boot_ci_low", "boot_ci_high",
+                   "seed_diff_std", "family", "note", "error")
 
 
 # shown in json / csv only, to keep the table readable
-TABLE_LEAVES_OUT = ("t", "unit_p_wilcoxon", "unit_ci_low", "unit_ci_high", "unit_p_t_holm")
+TABLE_LEAVES_OUT = ("t", "unit_p_wilcoxon", "unit_ci_low", "unit_ci_high", "unit_p_t_holm", "boot_ci_low",
+                    "boot_ci_high", "seed_diff_std")
 
 
 def format_compare(rows: list[CompareRow], fmt: str) -> str:
@@ -565,9 +567,13 @@ def format_compare(rows: list[CompareRow], fmt: str) -> str:
     if any(c.test == ACROSS_SEEDS for c in cmps):
         lines.append(f"test={ACROSS_SEEDS} (primary): per-seed means of variant and baseline paired by training "
                      f"seed: p_t paired t (n = seeds), p_wilcoxon signed-rank from {WILCOXON_MIN_SEEDS} seeds; "
-                     "ci_low/ci_high: cluster bootstrap 95% CI over (training seed, trajectory).")
+                     "ci_low/ci_high: t-interval on the per-seed differences (df = seeds - 1); the cluster "
+                     "bootstrap over (training seed, trajectory) is boot_ci_low/boot_ci_high (json, csv).")
     if any(c.test == PER_UNIT for c in cmps):
         lines.append(f"test={PER_UNIT}: {ONE_SEED_NOTE}: paired t, Wilcoxon and paired bootstrap CI over the units.")
+    if any(c.test == MCNEMAR for c in cmps):
+        lines.append(f"test={MCNEMAR}: {ONE_SEED_NOTE}, a binary metric: p_t is McNemar's exact test on the "
+                     "discordant units; paired bootstrap CI.")
     if any(c.test == ACROSS_SEEDS for c in cmps):
         lines.append("unit_p_t (secondary): per-unit paired t pooled over training seeds.")
     lines.append(f"Holm: p_t_holm, p_wilcoxon_holm and unit_p_t_holm across this whole table, "

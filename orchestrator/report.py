@@ -12,16 +12,19 @@ plans the baseline variant) and adds the solver table: online success of every a
 each solver, paired against the primary solver on the same episodes and checkpoint (its own Holm family).
 
 Statistics: with two or more training seeds, the p-values and CIs are the across-seed test (per-seed means
-paired by training seed, cluster bootstrap over training seed and trajectory) and ± is the std over
-training seeds; with one seed every table says that its test covers evaluation variation only. Holm's
-correction covers every test of a (sweep, task): every metric x epoch x variant against the baseline,
-stated in the report's "Tests and Holm family" section.
+paired by training seed; the t-interval on the per-seed differences) and ± is the std over training
+seeds; with one seed every table says that its test covers evaluation variation only (success: exact
+McNemar on the same episodes). The sweep declares its primary endpoints (``analysis.primary``); their
+comparisons at the last epoch, under the primary solver and on the task's planning cost form each task's
+Holm family, stated with their minimum detectable effect in the "Primary endpoints" section. Every other
+p-value is exploratory: shown unadjusted, and marked so.
 """
 
 from __future__ import annotations
 
 import math
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -30,8 +33,12 @@ from orchestrator.plan_times import plan_times
 from orchestrator.query import (CompareRow, _units, arm_values, by_real_cost, by_solver, compare, compare_solvers,
                                 describe_family, holm_families, primary_solver, solver_coordinates, stage_real_cost,
                                 stage_solver, unit_noun, unit_samples)
-from orchestrator.stats import ACROSS_SEEDS, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, per_seed_means, summarize
+from orchestrator.stats import (ACROSS_SEEDS, MCNEMAR, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, exploratory,
+                                min_detectable_effect, per_seed_means, split_key, summarize)
 from orchestrator.store import ResultStore, now
+from orchestrator.sweep import AnalysisSection
+from dalewm.diagnostics.real_cost import metric_real_cost
+from dalewm.planning.oracle import oracle_cost
 from dalewm.envs import TASK_NAMES
 from dalewm.planning.references import REFERENCES, ROLES
 
@@ -39,7 +46,8 @@ SPEARMAN_EXCLUDED = {"cube": "tie-dominated real costs (random plans rarely touc
 SPEARMAN_METRICS = ("plan_real_spearman", "cem_stage_spearman_random", "cem_stage_spearman_mid",
                     "cem_stage_spearman_elite")
 PROBES_STAGE = "probes"
-HOLM_NOTE = "Holm: across the task's family (Tests and Holm family)."
+HOLM_NOTE = ("Holm: across the task's primary endpoints (Primary endpoints); a p marked exploratory is "
+             "unadjusted and carries no claim.")
 
 
 def task_order(task: str) -> tuple:
@@ -65,14 +73,36 @@ def sweep_primary_solver(store: ResultStore, sweep: str) -> str | None:
     return next((primary_solver(s) for s in store.sweeps() if s["name"] == sweep), None)
 
 
+def sweep_analysis(store: ResultStore, sweep: str) -> AnalysisSection:
+    """The analysis ``sweep`` declared (its primary endpoints); the defaults for a sweep stored without one."""
+    d = next((s.get("definition") for s in store.sweeps() if s["name"] == sweep), None)
+    return AnalysisSection.model_validate((d.get("analysis") if isinstance(d, dict) else None) or {})
+
+
+def is_primary(row: CompareRow, analysis: AnalysisSection, last_epoch: int | None) -> bool:
+    """Whether ``row`` tests a primary endpoint: a declared metric, at the last epoch, on the task's planning
+    cost (the real cost its oracle plans on) where the metric has one. (Rows are already under the primary
+    solver.)"""
+    return (row.metric in analysis.primary and row.epoch == last_epoch
+            and metric_real_cost(row.metric, row.real_cost) == metric_real_cost(row.metric, oracle_cost(row.task)))
+
+
 def shown_comparisons(store: ResultStore, sweep: str, baseline: str) -> list[CompareRow]:
-    """The comparisons the report shows for ``sweep``, Holm-adjusted per task across all of them (every
-    metric x epoch x variant, under the primary solver); Cube's Spearman tests are left out of the family
-    like its tables."""
+    """The comparisons the report shows for ``sweep`` (every metric x epoch x variant, under the primary
+    solver; Cube's Spearman tests are left out like its tables): Holm-adjusted per task across the primary
+    endpoints' rows (``is_primary``), every other row exploratory."""
     primary = sweep_primary_solver(store, sweep)
+    analysis = sweep_analysis(store, sweep)
     shown = [r for r in compare(store, baseline) if r.sweep == sweep and r.solver in (None, primary)
              and not (r.task in SPEARMAN_EXCLUDED and r.metric in SPEARMAN_METRICS)]
-    return holm_families(shown, ("sweep", "task"))
+    last: dict[str, int] = {}
+    for r in shown:
+        if r.epoch is not None:
+            last[r.task] = max(last.get(r.task, r.epoch), r.epoch)
+    flags = [r.comparison is not None and is_primary(r, analysis, last.get(r.task)) for r in shown]
+    adjusted = iter(holm_families([r for r, f in zip(shown, flags) if f], ("sweep", "task")))
+    return [next(adjusted) if f else (replace(r, comparison=exploratory(r.comparison)) if r.comparison else r)
+            for r, f in zip(shown, flags)]
 
 
 class Tables:
@@ -89,9 +119,12 @@ class Tables:
                     self.stage_metrics[stage].update(dict.fromkeys(metrics))
         self.compare: dict[tuple, CompareRow] = {}
         self.errors: list[CompareRow] = []
-        self.family: dict[tuple, list[CompareRow]] = defaultdict(list)   # (sweep, task) -> its Holm family
+        self.family: dict[tuple, list[CompareRow]] = defaultdict(list)   # (sweep, task) -> every test shown
+        self.primary_family: dict[tuple, list[CompareRow]] = defaultdict(list)   # (sweep, task) -> its Holm family
+        self.analysis: dict[str, AnalysisSection] = {}
         self._split: dict[tuple, dict] = {}
         for sweep in {k[0] for k in self.samples}:
+            self.analysis[sweep] = sweep_analysis(store, sweep)
             for row in shown_comparisons(store, sweep, baseline_of[sweep]):
                 if row.comparison is None:
                     self.errors.append(row)
@@ -99,6 +132,8 @@ class Tables:
                     self.compare[(row.sweep, row.task, row.epoch, row.metric, row.comparison.variant,
                                   row.real_cost)] = row
                     self.family[(row.sweep, row.task)].append(row)
+                    if row.comparison.family:
+                        self.primary_family[(row.sweep, row.task)].append(row)
         self.last_epoch: dict[tuple, int | None] = {}
         for sweep, task, epoch, metric in self.samples:
             key = (sweep, task)
@@ -275,10 +310,12 @@ def _test_sentence(rows: list[CompareRow]) -> str:
     if ACROSS_SEEDS in tests:
         seeds = sorted({r.comparison.seeds for r in rows if r.comparison.test == ACROSS_SEEDS})
         parts.append(f"p: paired t across {'/'.join(map(str, seeds))} training seeds on per-seed means "
-                     f"(Wilcoxon from {WILCOXON_MIN_SEEDS} seeds), CI: cluster bootstrap over (training seed, "
-                     "trajectory); 'per unit p' pools the units over seeds (secondary)")
-    if PER_UNIT in tests:
-        parts.append(f"{ONE_SEED_NOTE} (p: paired t over the units, CI: paired bootstrap)")
+                     f"(Wilcoxon from {WILCOXON_MIN_SEEDS} seeds), CI: t-interval on the per-seed differences "
+                     "(df = seeds - 1; the cluster bootstrap over (training seed, trajectory) is kept in the stored "
+                     "comparisons as a secondary interval); 'per unit p' pools the units over seeds (secondary)")
+    if PER_UNIT in tests or MCNEMAR in tests:
+        mcnemar = "; success: McNemar's exact test on the discordant episodes" if MCNEMAR in tests else ""
+        parts.append(f"{ONE_SEED_NOTE} (p: paired t over the units{mcnemar}; CI: paired bootstrap)")
     if not parts:
         return ""
     return "; ".join(parts) + "."
@@ -298,14 +335,20 @@ def _mean_std(c: dict | None, digits: int = 3, signed: bool = False) -> str:
     return f"{_f(c['mean'], digits, signed)}{std}"
 
 
+def _holm(cmp) -> str:
+    """A primary endpoint's Holm-adjusted p, or the word that says the p beside it is exploratory."""
+    return f"Holm {_p(cmp.p_t_holm)}" if cmp.family else "exploratory"
+
+
 def _vs(cmp) -> str:
-    """Difference [95% CI], the primary test with its Holm p, and n; with several training seeds the
-    per-unit test pooled over seeds follows as the secondary one."""
+    """Difference [95% CI], the primary test with its Holm p (or marked exploratory), and n; with several
+    training seeds the per-unit test pooled over seeds follows as the secondary one."""
     if cmp is None:
         return "-"
-    w = f", W p={_p(cmp.p_wilcoxon)}" if math.isfinite(cmp.p_wilcoxon) else ""
+    w = f", W p={_p(cmp.p_wilcoxon)}" if math.isfinite(cmp.p_wilcoxon) and cmp.test != MCNEMAR else ""
+    test = "McNemar p" if cmp.test == MCNEMAR else "p"
     head = (f"{_f(cmp.diff, 3, True)} [{_f(cmp.ci_low, 3, True)}, {_f(cmp.ci_high, 3, True)}], "
-            f"p={_p(cmp.p_t)} (Holm {_p(cmp.p_t_holm)}){w}")
+            f"{test}={_p(cmp.p_t)} ({_holm(cmp)}){w}")
     if cmp.test == ACROSS_SEEDS:
         tail = f", {cmp.seeds} seeds, n={cmp.n}; per unit p={_p(cmp.unit_p_t)}"
     else:
@@ -313,23 +356,65 @@ def _vs(cmp) -> str:
     return head + tail + (f", {cmp.excluded} excl." if cmp.excluded else "")
 
 
+def _endpoint_label(metric: str, real_cost: str | None) -> str:
+    rc = metric_real_cost(metric, real_cost)
+    return f"{metric} ({rc})" if rc else metric
+
+
+def _mde(cmp, alpha: float, power: float, digits: int = 3) -> str:
+    """The smallest mean per-seed difference the seeds detect, at Holm's first step and alone, from the
+    observed std of the per-seed differences."""
+    if cmp.test != ACROSS_SEEDS or not math.isfinite(cmp.seed_diff_std):
+        return "- (1 training seed)"
+    first = min_detectable_effect(cmp.seeds, alpha / max(1, cmp.family), power) * cmp.seed_diff_std
+    alone = min_detectable_effect(cmp.seeds, alpha, power) * cmp.seed_diff_std
+    return f"{_f(first, digits)}; {_f(alone, digits)}"
+
+
 def _family_section(t: Tables, sweep: str, baseline: str) -> list[str]:
-    """The Holm family of each task: how many tests and which; what the primary test is."""
+    """The primary endpoints: the Holm family of each task, every primary comparison with its t-interval
+    and minimum detectable effect, and what the rest of the report's tests are (exploratory)."""
     tasks = sorted({task for s, task in t.family if s == sweep}, key=task_order)
     if not tasks:
         return []
-    lines = ["### Tests and Holm family", "",
-             f"Every p-value below is paired against {baseline} on the same units (matched by explicit keys). "
-             "Holm's correction runs across every test of one task in this sweep: every metric x epoch x "
-             "variant against the baseline (the tables show the last epoch; the family holds every epoch; "
-             "metrics left out of the Spearman tables are left out of it too):", ""]
+    a = t.analysis.get(sweep) or AnalysisSection()
+    solver = f" under `{t.primary.get(sweep)}`" if t.primary.get(sweep) else ""
+    lines = ["### Primary endpoints", "",
+             f"Declared before the run (`analysis.primary`): {', '.join(a.primary)}, each against {baseline} at "
+             f"the last epoch{solver}, a diagnostic on the task's planning cost (the real cost its oracle plans "
+             f"on). Holm's correction runs across them per task, at a family-wise alpha of {a.alpha:g}. Every "
+             "other p-value in this report is exploratory: unadjusted, and marked so. Every p is paired on the "
+             "same units (matched by explicit keys).", ""]
+    rows = []
     for task in tasks:
-        lines.append(f"- {task}: {describe_family(t.family[(sweep, task)])}. {t.test_note(sweep, task)}")
+        family = t.primary_family.get((sweep, task), [])
+        tested = {r.metric for r in family}
+        missing = [_endpoint_label(m, oracle_cost(task)) for m in a.primary if m not in tested]
+        gap = f"; no result yet for {', '.join(missing)}" if missing else ""
+        lines.append(f"- {task}: {describe_family(family)}{gap}. {t.test_note(sweep, task)}")
+        for r in family:
+            c = r.comparison
+            k = 1 if r.metric == "online_success" else 3   # success in percentage points
+            spread = _f(c.seed_diff_std, k) if math.isfinite(c.seed_diff_std) else "-"
+            rows.append([task, _endpoint_label(r.metric, r.real_cost), c.variant,
+                         f"{_f(c.diff, k, True)} [{_f(c.ci_low, k, True)}, {_f(c.ci_high, k, True)}]",
+                         f"{'McNemar ' if c.test == MCNEMAR else ''}{_p(c.p_t)}", _p(c.p_t_holm), str(c.seeds),
+                         spread, _mde(c, a.alpha, a.power, k)])
+    lines.append("")
+    lines += _table(["task", "endpoint", "variant", "difference [95% CI]", "p", "Holm p", "seeds",
+                     "std of per-seed differences", f"smallest detectable difference ({a.power:.0%} power): "
+                     "Holm's first step; alone"], rows)
+    if rows:
+        lines += [f"The smallest detectable difference is the mean per-seed difference a two-sided paired t on "
+                  f"these seeds detects with {a.power:.0%} power, at Holm's first step (alpha / family size) and "
+                  f"alone (alpha {a.alpha:g}), given the observed std of the per-seed differences; that std is "
+                  "itself estimated from few seeds, so read it as the design's resolution, not a bound. "
+                  "`orchestrator sweep --dry-run` states the same in standardised units before a run.", ""]
     if len(t.solvers(sweep)) > 1:
-        lines += ["", f"With several solvers these tests, and every table but the solver table, are under "
-                      f"`{t.primary.get(sweep)}` (the first solver of the grid that plans {baseline}); the solver "
-                      "table pairs the solvers in its own family."]
-    return lines + [""]
+        lines += [f"With several solvers these tests, and every table but the solver table, are under "
+                  f"`{t.primary.get(sweep)}` (the first solver of the grid that plans {baseline}); the solver "
+                  "table pairs the solvers in its own family.", ""]
+    return lines
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -372,6 +457,48 @@ def _success_section(t: Tables, sweep: str, baseline: str) -> list[str]:
               for task in tasks for arm in t.arms(sweep, task) if t.comparison(sweep, task, "online_success", arm)]
     lines += _table(["variant", "task", f"Δ vs {baseline} (pp) [95% CI], primary p"], paired)
     return lines
+
+
+STRATA = (("neither greedy nor random", lambda g, r: not g and not r), ("greedy only", lambda g, r: g and not r),
+          ("random too", lambda g, r: bool(r)))
+
+
+def _difficulty_section(t: Tables, sweep: str) -> list[str]:
+    """Online success by difficulty: episodes grouped by what the model-free references solve on them (an
+    episode the greedy floor solves says little about planning). Exploratory: no test."""
+    rows = []
+    for task in t.tasks(sweep):
+        refs = t.units(sweep, task, "online_success", epoch=None)
+        if "greedy" not in refs or "random" not in refs:
+            continue
+        solved = {name: {split_key(k)[1]: v > 0 for k, v in refs[name].items()} for name in ("greedy", "random")}
+        episodes = solved["greedy"].keys() & solved["random"].keys()
+        stratum = {u: next(label for label, test in STRATA if test(solved["greedy"][u], solved["random"][u]))
+                   for u in episodes}
+        arms = [(a, t.units(sweep, task, "online_success").get(a, {})) for a in t.arms(sweep, task)]
+        arms += [(_reference_label(r), refs[r]) for r in t.references(sweep, task) if r not in ("greedy", "random")]
+        counts = {label: sum(1 for v in stratum.values() if v == label) for label, _ in STRATA}
+        for name, units in arms:
+            cells = []
+            for label, _ in STRATA:
+                per_seed = defaultdict(list)
+                for k, v in units.items():
+                    seed, unit = split_key(k)
+                    if stratum.get(unit) == label and math.isfinite(v):
+                        per_seed[seed].append(v)
+                means = [float(np.mean(v)) for v in per_seed.values()]
+                m = summarize(means)
+                cells.append("-" if not means else f"{_f(m.mean, 1)}" + (f" ± {_f(m.std, 1)}" if m.n > 1 else ""))
+            rows.append([task, name, *cells])
+        rows.append([task, "episodes", *(str(counts[label]) for label, _ in STRATA)])
+    if not rows:
+        return []
+    return (["### Online success by difficulty (%)", "",
+             "Episodes grouped by what the model-free references solve on them: neither greedy nor random, "
+             "greedy only, or random (and perhaps greedy) too; an episode a floor solves says little about "
+             "planning. Exploratory (no test); ± is the std over training seeds of the per-seed success in the "
+             "group; `episodes` counts each group's episodes (evaluation seed x episode).", ""]
+            + _table(["task", "variant", *(label for label, _ in STRATA)], rows))
 
 
 def _solver_section(t: Tables, sweep: str) -> list[str]:
@@ -474,7 +601,7 @@ def _sigreg_section(t: Tables, sweep: str) -> list[str]:
 
         def p(metric):
             cmp = t.comparison(sweep, task, metric, "no_sigreg")
-            return f"{_p(cmp.p_t)} (Holm {_p(cmp.p_t_holm)})" if cmp and cmp.baseline == "lewm" else "-"
+            return f"{_p(cmp.p_t)} ({_holm(cmp)})" if cmp and cmp.baseline == "lewm" else "-"
         rows.append([task, c("online_success", "lewm", 1), c("online_success", "no_sigreg", 1), p("online_success"),
                      c("plan_real_spearman", "lewm", 3, True), c("plan_real_spearman", "no_sigreg", 3, True),
                      p("plan_real_spearman") if task not in SPEARMAN_EXCLUDED else "-",
@@ -539,7 +666,7 @@ def _spearman_section(t: Tables, sweep: str, baseline: str) -> list[str]:
                     for rc in costs:
                         c = t.cell(sweep, task, m, arm, real_cost=rc)
                         cmp = t.comparison(sweep, task, m, arm, real_cost=rc)
-                        extra = f" (p={_p(cmp.p_t)}, Holm {_p(cmp.p_t_holm)})" if cmp else ""
+                        extra = f" (p={_p(cmp.p_t)}, {_holm(cmp)})" if cmp else ""
                         row.append(f"{_f(c['mean'], 3, True)}{extra} n={c['n']}" if c else "-")
                 rows.append(row)
             lines += [f"### CEM-stage Spearman ({task})", "",
@@ -606,7 +733,7 @@ def _sensitivity_section(t: Tables, sweep: str, weight: str, baseline: str) -> l
                 c = t.cell(sweep, task, m, arm)
                 cmp = t.comparison(sweep, task, m, arm)
                 row.append(f"{_mean_std(c, 1 if m == 'online_success' else 3)} n={c['n']}"
-                           + (f" (p={_p(cmp.p_t)}, Holm {_p(cmp.p_t_holm)})" if cmp else "") if c else "-")
+                           + (f" (p={_p(cmp.p_t)}, {_holm(cmp)})" if cmp else "") if c else "-")
             rows.append(row)
     return [f"### Sensitivity to {weight}", "",
             f"p: paired against {baseline}. "
@@ -634,7 +761,8 @@ def _metric_grid(t: Tables, sweep: str, metrics: tuple[str, ...], title: str, no
                 c = t.cell(sweep, task, m, arm, real_cost=rc)
                 cmp = t.comparison(sweep, task, m, arm, real_cost=rc)
                 row.append(f"{_mean_std(c, 1 if m == 'online_success' else 3)} n={c['n']}"
-                           + (f" (p={_p(cmp.p_t_holm)})" if cmp else "") if c else "-")
+                           + (f" (p={_p(cmp.p_t_holm if cmp.family else cmp.p_t)}{'' if cmp.family else ', expl.'})"
+                              if cmp else "") if c else "-")
             rows.append(row)
         lines += [f"### {title} ({task})", "",
                   f"{note} {t.notes(sweep, [task], cols)}" + (f" {REAL_COST_NOTE}" if several else ""), "",
@@ -818,16 +946,19 @@ def write_report(store: ResultStore, out: str | Path, sweeps: list[str] | None =
                   f"Jobs: {', '.join(f'{n} {s}' for s, n in sorted(states.items()))}. Baseline: `{baseline}`. "
                   f"Preset: `{d.get('preset', '?') if isinstance(d, dict) else '?'}`.", ""]
         sections = (_family_section(tables, name, baseline) + _success_section(tables, name, baseline)
+                    + _difficulty_section(tables, name)
                     + _solver_section(tables, name) + _sigreg_section(tables, name)
                     + _spearman_section(tables, name, baseline) + _support_section(tables, store, name)
                     + _sensitivity_section(tables, name, "beta", baseline)
                     + _sensitivity_section(tables, name, "alpha", baseline)
                     + _metric_grid(tables, name, tables.probe_metrics(), "Probes against online success",
-                                   "Affine ridge probe R² on frozen latents; p: Holm-adjusted primary test.", True)
+                                   "Affine ridge probe R² on frozen latents; p: Holm-adjusted where the metric is a primary "
+                                   "endpoint, else unadjusted and exploratory (expl.).", True)
                     + _metric_grid(tables, name, tables.other_metrics(), "Other diagnostics",
                                    "Every stored diagnostic not in a table above; n counts its units (pairs for a "
                                    "per-pair diagnostic, training seeds for one number per checkpoint); p: "
-                                   "Holm-adjusted primary test.")
+                                   "Holm-adjusted where the metric is a primary endpoint, else unadjusted and "
+                                   "exploratory (expl.).")
                     + _learning_section(tables, name))
         lines += sections or ["No evaluated results yet.", ""]
         figures = [f for f in (_learning_figure(tables, name, out), _loss_figure(store, tables, name, out),

@@ -8,10 +8,13 @@ every training seed, so the design is crossed (training seed x trajectory).
 
 Per comparison, with two or more training seeds the primary test is across seeds: the per-seed means of
 variant and baseline, paired by seed (paired t-test, n = seeds; Wilcoxon signed-rank from
-``WILCOXON_MIN_SEEDS`` seeds), with a cluster bootstrap 95% CI that resamples training seeds and units
-independently. With one training seed the primary test is the per-unit one and covers evaluation
-variation only (``ONE_SEED_NOTE``). The per-unit test pooled over seeds (paired t, Wilcoxon, paired
-bootstrap CI) is always kept as the secondary test. Undefined values (NaN: the Spearman of a pair whose
+``WILCOXON_MIN_SEEDS`` seeds), with the t-interval on the per-seed differences (df = seeds - 1) as its 95%
+CI; the cluster bootstrap that resamples training seeds and units independently is kept as a secondary
+interval (``boot_ci_*``): with 3-5 seeds it covers well under 95% (``tests/orchestrator/test_stats.py``
+simulates the crossed design). With one training seed the primary test is the per-unit one and covers
+evaluation variation only (``ONE_SEED_NOTE``); on a binary metric (success) it is McNemar's exact test on
+the discordant units. The per-unit test pooled over seeds (paired t, Wilcoxon, paired bootstrap CI) is
+always kept as the secondary test. ``min_detectable_effect`` sizes a design before it runs. Undefined values (NaN: the Spearman of a pair whose
 cost vector is constant) are excluded pairwise and counted. Holm's correction is applied across a family
 of comparisons (``adjust_family``); the caller decides the family and states it.
 """
@@ -36,6 +39,8 @@ WILCOXON_MIN_SEEDS = 6
 ONE_SEED_NOTE = "1 training seed: evaluation variation only"
 ACROSS_SEEDS = "across seeds"
 PER_UNIT = "per unit"
+MCNEMAR = "per unit, McNemar"   # one training seed, a binary metric: exact test on the discordant units
+ALPHA, POWER = 0.05, 0.8
 
 
 class PairingError(ValueError):
@@ -73,9 +78,13 @@ class Comparison:
     """One variant against the baseline on their common defined units.
 
     ``test`` names the primary test (``p_t``, ``p_wilcoxon``, ``ci_*``): ``across seeds`` (per-seed means
-    paired by training seed, cluster bootstrap CI) or ``per unit`` (one training seed; ``note`` then says
-    that it covers evaluation variation only). ``unit_*`` is the per-unit test pooled over seeds.
-    ``mean ± std`` is over ``std_over``. ``family`` is the number of tests in the Holm family.
+    paired by training seed, t-interval on the per-seed differences), ``per unit`` (one training seed;
+    ``note`` then says that it covers evaluation variation only) or ``per unit, McNemar`` (one seed, a
+    binary metric: ``p_t`` is McNemar's exact p). ``unit_*`` is the per-unit test pooled over seeds;
+    ``boot_ci_*`` the cluster (several seeds) or paired (one seed) bootstrap interval. ``mean ± std`` is
+    over ``std_over``; ``seed_diff_std`` is the std of the per-seed differences (NaN with one seed), the
+    spread that sizes the across-seed test. ``family`` is the number of tests in the Holm family (0: the
+    comparison is exploratory, in no family).
     """
 
     variant: str
@@ -91,16 +100,19 @@ class Comparison:
     baseline_mean: float
     baseline_std: float
     diff: float               # mean(variant - baseline) over the n defined units
-    ci_low: float             # 95% CI of diff: cluster bootstrap (several seeds) or paired bootstrap
+    ci_low: float             # primary 95% CI: t-interval on per-seed differences, or paired bootstrap (1 seed)
     ci_high: float
     t: float
-    p_t: float                # primary paired t-test
+    p_t: float                # primary test: paired t (McNemar's exact p for a binary metric with one seed)
     p_wilcoxon: float         # primary Wilcoxon signed-rank (NaN across fewer than WILCOXON_MIN_SEEDS seeds)
     unit_t: float             # secondary: per-unit test pooled over training seeds
     unit_p_t: float
     unit_p_wilcoxon: float
     unit_ci_low: float
     unit_ci_high: float
+    boot_ci_low: float = math.nan    # secondary: cluster bootstrap over (seed, unit), paired bootstrap with 1 seed
+    boot_ci_high: float = math.nan
+    seed_diff_std: float = math.nan  # std (ddof 1) of the per-seed mean differences
     p_t_holm: float = math.nan
     p_wilcoxon_holm: float = math.nan
     unit_p_t_holm: float = math.nan
@@ -178,6 +190,61 @@ def _bootstrap(x: np.ndarray, y: np.ndarray, seed: int, resamples: int) -> tuple
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
+def t_interval(d: np.ndarray, level: float = 0.95) -> tuple[float, float]:
+    """The t-interval of the mean of ``d`` (df = len(d) - 1); a constant ``d`` gives its value twice."""
+    d = np.asarray(d, dtype=np.float64)
+    if d.size < 2:
+        return math.nan, math.nan
+    if np.all(d == d[0]):
+        return float(d[0]), float(d[0])
+    half = float(sst.t.ppf(0.5 + level / 2, d.size - 1) * d.std(ddof=1) / math.sqrt(d.size))
+    return float(d.mean()) - half, float(d.mean()) + half
+
+
+def is_binary(*arrays: np.ndarray) -> bool:
+    """Whether every value is 0 or 1 (a success indicator)."""
+    return all(a.size and np.all((a == 0) | (a == 1)) for a in arrays)
+
+
+def mcnemar_exact(x: np.ndarray, y: np.ndarray) -> float:
+    """Two-sided exact McNemar p of paired binary outcomes: a binomial test on the discordant units (1.0
+    when there are none: nothing tells the two apart)."""
+    b, c = int(np.sum((x == 1) & (y == 0))), int(np.sum((x == 0) & (y == 1)))
+    if b + c == 0:
+        return 1.0
+    return float(sst.binomtest(b, b + c, 0.5).pvalue)
+
+
+def t_power(effect: float, n: int, alpha: float = ALPHA) -> float:
+    """Power of a two-sided one-sample (paired) t-test at level ``alpha`` on ``n`` units for a standardised
+    effect ``effect`` (mean difference over the std of the differences): the noncentral t's tails."""
+    if n < 2:
+        return math.nan
+    df = n - 1
+    crit = sst.t.ppf(1 - alpha / 2, df)
+    nc = effect * math.sqrt(n)
+    upper, lower = float(sst.nct.sf(crit, df, nc)), float(sst.nct.cdf(-crit, df, nc))
+    # far in the tail scipy's noncentral t can answer NaN: the upper tail is then 1 (nc >> crit) or 0
+    upper = upper if math.isfinite(upper) else float(nc > crit)
+    lower = lower if math.isfinite(lower) else 0.0
+    return min(1.0, upper + lower)
+
+
+def min_detectable_effect(n: int, alpha: float = ALPHA, power: float = POWER) -> float:
+    """The smallest standardised effect d_z (mean per-seed difference / std of the per-seed differences)
+    that a two-sided paired t on ``n`` training seeds detects with ``power`` at level ``alpha``; NaN for
+    fewer than 2 seeds. Multiply by an observed (or expected) std of the per-seed differences for the
+    effect in the metric's own units."""
+    from scipy.optimize import brentq
+
+    if n < 2:
+        return math.nan
+    hi = 1.0
+    while t_power(hi, n, alpha) < power:
+        hi *= 2
+    return float(brentq(lambda e: t_power(e, n, alpha) - power, 0.0, hi, xtol=1e-6))
+
+
 def cluster_statistic(diff: np.ndarray, seed_counts: np.ndarray, unit_counts: np.ndarray) -> np.ndarray:
     """Mean of ``diff`` (seeds x units, NaN = undefined) over resampled cells, one value per replicate.
 
@@ -251,14 +318,21 @@ def compare_pair(variant_name: str, variant: Mapping[Hashable, float], baseline_
         sx, sy = summarize(mx), summarize(my)
         t, p = _ttest(mx, my)
         w = _wilcoxon(mx, my) if len(seeds) >= WILCOXON_MIN_SEEDS else math.nan
-        lo, hi = cluster_bootstrap(xv - yv, seed, resamples)
+        lo, hi = t_interval(mx - my)
+        blo, bhi = cluster_bootstrap(xv - yv, seed, resamples)
         return Comparison(**common, test=ACROSS_SEEDS, note="", std_over="training seeds",
                           mean=sx.mean, std=sx.std, baseline_mean=sy.mean, baseline_std=sy.std,
-                          ci_low=lo, ci_high=hi, t=t, p_t=p, p_wilcoxon=w)
+                          ci_low=lo, ci_high=hi, t=t, p_t=p, p_wilcoxon=w, boot_ci_low=blo, boot_ci_high=bhi,
+                          seed_diff_std=summarize(mx - my).std)
     sx, sy = summarize(x), summarize(y)
+    if is_binary(x, y):   # success on the same episodes: McNemar's exact test is the primary one
+        return Comparison(**common, test=MCNEMAR, note=ONE_SEED_NOTE, std_over=units,
+                          mean=sx.mean, std=sx.std, baseline_mean=sy.mean, baseline_std=sy.std,
+                          ci_low=ulo, ci_high=uhi, t=math.nan, p_t=mcnemar_exact(x, y), p_wilcoxon=uw,
+                          boot_ci_low=ulo, boot_ci_high=uhi)
     return Comparison(**common, test=PER_UNIT, note=ONE_SEED_NOTE, std_over=units,
                       mean=sx.mean, std=sx.std, baseline_mean=sy.mean, baseline_std=sy.std,
-                      ci_low=ulo, ci_high=uhi, t=ut, p_t=up, p_wilcoxon=uw)
+                      ci_low=ulo, ci_high=uhi, t=ut, p_t=up, p_wilcoxon=uw, boot_ci_low=ulo, boot_ci_high=uhi)
 
 
 def adjust_family(comparisons: list[Comparison]) -> list[Comparison]:
@@ -270,6 +344,11 @@ def adjust_family(comparisons: list[Comparison]) -> list[Comparison]:
     m = int(np.isfinite(pt).sum())
     return [replace(c, p_t_holm=float(a), p_wilcoxon_holm=float(b), unit_p_t_holm=float(u), family=m)
             for c, a, b, u in zip(comparisons, pt, pw, pu)]
+
+
+def exploratory(c: Comparison) -> Comparison:
+    """``c`` outside every Holm family: its p-values stand unadjusted and carry no claim (``family`` 0)."""
+    return replace(c, p_t_holm=math.nan, p_wilcoxon_holm=math.nan, unit_p_t_holm=math.nan, family=0)
 
 
 def compare_table(samples: Mapping[str, Mapping[Hashable, float]], baseline: str, *, units: str = "units",

@@ -223,6 +223,33 @@ class ResourcesSection(Config):
     """times a job is run again when Ray loses its work (a worker process or node died)"""
 
 
+# metrics a sweep may declare as primary endpoints: online success and the per-pair ranking diagnostics
+ENDPOINTS = ("online_success", "plan_real_spearman", "cem_stage_spearman_random", "cem_stage_spearman_mid",
+             "cem_stage_spearman_elite", "margin_p", "margin_kappa", "margin_tau_a", "cost_range_ratio",
+             "disp_action_spearman")
+
+
+class AnalysisSection(Config):
+    """The claim the sweep tests, declared before it runs: the primary endpoints, and the level and power
+    the design is sized for (``--dry-run`` prints the smallest effect the seeds can detect)."""
+
+    primary: list[Literal[ENDPOINTS]] = Field(default_factory=lambda: ["online_success", "plan_real_spearman"],
+                                              min_length=1)
+    """metrics whose comparisons with the baseline (last epoch, the primary solver, a diagnostic on the task's
+    planning cost: the oracle's, ``pose`` on PushT) form each task's Holm family; every other test in the
+    report is exploratory"""
+    alpha: float = Field(0.05, gt=0, lt=1)
+    """two-sided level of the primary tests (family-wise, by Holm's correction)"""
+    power: float = Field(0.8, gt=0, lt=1)
+    """the power the minimum detectable effect is stated at"""
+
+    @model_validator(mode="after")
+    def _check_primary(self):
+        if len(set(self.primary)) != len(self.primary):
+            raise ValueError("primary: names an endpoint twice")
+        return self
+
+
 class Sweep(Config):
     """One sweep file."""
 
@@ -250,6 +277,8 @@ class Sweep(Config):
     """offline diagnostics"""
     resources: ResourcesSection = Field(default_factory=ResourcesSection)
     """Ray resources"""
+    analysis: AnalysisSection = Field(default_factory=AnalysisSection)
+    """the primary endpoints and the level and power of their tests"""
 
     @property
     def task_list(self) -> list[str]:

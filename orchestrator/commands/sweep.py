@@ -166,6 +166,10 @@ def run(args) -> int:
             print(job_table(graph, args.store))
         # a summary, like a run's: stdout stays the job tables; jobs that several files name count once
         sys.stderr.write(render(estimate([graph for _, _, graph in runs])) + "\n")
+        from orchestrator.design_power import power_lines
+
+        for _, sweep, _ in runs:
+            sys.stderr.write("\n".join(power_lines(sweep)) + "\n")
         return 0
     store = ResultStore(args.store, writable=True)  # refuses a foreign / incompatible / unwritable store
     from orchestrator.store_lock import lock_for

@@ -13,7 +13,7 @@ from dalewm.errors import InputError
 from orchestrator.query import (by_real_cost, compare, filter_rows, format_compare, format_rows, has_training_seed,
                                 load_rows, parse_where, unit_samples)
 from orchestrator.report import write_report
-from orchestrator.stats import ONE_SEED_NOTE, compare_table, holm, per_seed_means
+from orchestrator.stats import ONE_SEED_NOTE, compare_table, holm, per_seed_means, split_key
 from tests.orchestrator.synthetic import SWEEP, fill
 
 
@@ -164,22 +164,27 @@ def _blocks(text: str) -> list[str]:
     return text.split("\n### ")[1:]
 
 
-def test_report_states_its_holm_family_and_what_every_std_is_over(synth, tmp_path):
+def test_report_states_its_primary_endpoints_holm_family_and_what_every_std_is_over(synth, tmp_path):
     store, _ = synth
     text = write_report(store, tmp_path / "r").read_text()
-    family = text.split("### Tests and Holm family")[1].split("###")[0]
+    family = text.split("### Primary endpoints")[1].split("\n### ")[0]
     rows = [r for r in compare(store, "lewm") if r.task == "pusht"]
-    defined = [r for r in rows if math.isfinite(r.comparison.p_t)]
-    assert f"- pusht: {len(defined)} tests: 2 metrics (online_success, plan_real_spearman) x 2 epochs (1, 2)" in family
-    assert "across 3 training seeds" in family
-    # the report's Holm p equals Holm by its definition over that family
-    holm_p = dict(zip([(r.metric, r.epoch, r.comparison.variant) for r in defined],
-                      holm([r.comparison.p_t for r in defined])))
+    # the primary family: the declared endpoints (default: online success, Plan-Real on the planning cost) at
+    # the last epoch; PushT plans on pose and the synthetic store holds Plan-Real on the paper cost only
+    primary = [r for r in rows if r.metric == "online_success" and r.epoch == 2 and math.isfinite(r.comparison.p_t)]
+    assert f"- pusht: {len(primary)} tests: 1 metric (online_success) x 1 epoch (2) x 2 variants" in family
+    assert "no result yet for plan_real_spearman (pose)" in family
+    assert "across 3 training seeds" in family and "t-interval on the per-seed differences" in family
+    # the report's Holm p equals Holm by its definition over that family, and nothing else is adjusted
+    holm_p = dict(zip([r.comparison.variant for r in primary], holm([r.comparison.p_t for r in primary])))
     success = text.split("### Online success (%)")[1].split("###")[0]
-    for (metric, epoch, variant), adj in holm_p.items():
-        if metric == "online_success" and epoch == 2:
-            line = [ln for ln in success.splitlines() if ln.startswith(f"| {variant} | pusht |")][0]
-            assert f"(Holm {adj:.3f})" in line
+    for variant, adj in holm_p.items():
+        line = [ln for ln in success.splitlines() if ln.startswith(f"| {variant} | pusht |")][0]
+        assert f"(Holm {adj:.3f})" in line
+        row = [ln for ln in family.splitlines() if ln.startswith(f"| pusht | online_success | {variant} |")][0]
+        assert f"| {adj:.3f} | 3 |" in row   # Holm p and seeds, then the spread and the detectable difference
+    spearman = text.split("### Plan-Real Spearman (pusht)")[1].split("\n### ")[0]
+    assert "(exploratory)" in spearman and "p=" in spearman   # the paper-cost test: shown, unadjusted
     for block in _blocks(text):
         if any(" ± " in ln for ln in block.splitlines() if ln.startswith("|")):
             assert "± is the std over training seeds" in block, block.splitlines()[0]
@@ -236,3 +241,25 @@ def test_real_cost_is_a_queryable_coordinate_paired_on_and_shown_side_by_side(tm
     assert "because a latent cost can only be judged aligned against a real cost" in plan_real
     other = text.split("### Other diagnostics (pusht)")[1].split("###")[0]
     assert "margin_p (paper)" in other and "margin_p (pose)" in other and "cost_range_ratio |" in other
+
+
+def test_success_by_difficulty_groups_episodes_by_what_the_references_solve(synth, tmp_path):
+    store, _ = synth
+    text = write_report(store, tmp_path / "r").read_text()
+    section = text.split("### Online success by difficulty (%)")[1].split("\n### ")[0]
+    samples = unit_samples(store, "online_success")
+    refs = {arm: units for (sweep, task, epoch, m), arms in samples.items() if epoch is None for arm, units in arms.items()}
+
+    def episode(key):   # (evaluation seed, episode): the oracle's units also name the solver that planned them
+        return tuple(kv for kv in split_key(key)[1] if kv[0] in ("eval_seed", "episode"))
+
+    greedy = {episode(k): v > 0 for k, v in refs["greedy"].items()}
+    rand = {episode(k): v > 0 for k, v in refs["random"].items()}
+    hard = {u for u in greedy if not greedy[u] and not rand[u]}
+    counts = [len(hard), sum(1 for u in greedy if greedy[u] and not rand[u]), sum(1 for u in rand if rand[u])]
+    assert f"| pusht | episodes | {counts[0]} | {counts[1]} | {counts[2]} |" in section
+    assert sum(counts) == len(greedy)
+    # the oracle's success on the episodes neither floor solves, from its own units
+    oracle = [v for k, v in refs["oracle"].items() if episode(k) in hard]
+    row = next(ln for ln in section.splitlines() if ln.startswith("| pusht | oracle (reference: ceiling) |"))
+    assert row.split(" | ")[2] == f"{np.mean(oracle):.1f}"

@@ -66,8 +66,11 @@ def test_the_report_shows_the_references_beside_the_variants_as_floors_and_ceili
         rates = 100.0 * success_array.mean(axis=1)   # std over evaluation seeds, n = episodes
         assert f"{rates.mean():.1f} ± {rates.std(ddof=1):.1f} (n={success_array.size})" in line, line
     assert "in no paired test" in success
-    # nowhere else: the other tables list trained arms only
-    rest = text.replace(success, "")
+    # nowhere else but success by difficulty (the oracle on the episodes the floors solve or not): the other
+    # tables list trained arms only
+    difficulty = text.split("### Online success by difficulty (%)")[1].split("\n### ")[0]
+    assert labels["oracle"] in difficulty and labels["greedy"] not in difficulty
+    rest = text.replace(success, "").replace(difficulty, "")
     assert not any(label in rest for label in labels.values())
     assert not any(ln.startswith(f"| {name} ") for name in REFERENCES for ln in rest.splitlines())
     assert "Comparisons refused" not in text

@@ -284,7 +284,7 @@ def test_the_report_shows_the_solver_table_and_keeps_its_other_tables_on_the_pri
     cem = [r for r in load_rows(grid_store) if r["metric"] == "online_success" and r["variant"] == "lewm"
            and r["solver"] == "cem"]
     assert f"{np.mean([r['value'] for r in cem]):.1f}" in lewm               # the primary solver's success
-    assert "are under `cem`" in text.split("### Tests and Holm family")[1]
+    assert "are under `cem`" in text.split("### Primary endpoints")[1]
 
 
 def test_episode_plans_counts_the_plans_an_episode_made_before_success_or_the_budget():

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from scipy import stats as sst
 
-from orchestrator.stats import (ONE_SEED_NOTE, WILCOXON_MIN_SEEDS, PairingError, adjust_family, cluster_bootstrap,
+from orchestrator.stats import (MCNEMAR, ONE_SEED_NOTE, WILCOXON_MIN_SEEDS, PairingError, adjust_family,
+                                cluster_bootstrap, min_detectable_effect, t_interval, t_power,
                                 cluster_statistic, compare_pair, compare_table, holm, split_key, summarize)
 
 
@@ -117,7 +118,11 @@ def test_across_seed_test_is_scipy_on_the_per_seed_means():
     assert c.unit_p_t == pytest.approx(sst.ttest_rel(var.ravel(), base.ravel()).pvalue)
     assert c.unit_p_wilcoxon == pytest.approx(sst.wilcoxon(var.ravel(), base.ravel()).pvalue)
     assert c.diff == pytest.approx(np.mean(var - base))
-    assert c.ci_low < c.diff < c.ci_high
+    # the primary interval is the t-interval on the per-seed differences; the cluster bootstrap is secondary
+    lo, hi = sst.t.interval(0.95, 3, loc=np.mean(mv - mb), scale=sst.sem(mv - mb))
+    assert (c.ci_low, c.ci_high) == (pytest.approx(lo), pytest.approx(hi))
+    assert c.boot_ci_low < c.diff < c.boot_ci_high and (c.boot_ci_low, c.boot_ci_high) != (c.ci_low, c.ci_high)
+    assert c.seed_diff_std == pytest.approx(np.std(mv - mb, ddof=1))
 
 
 def test_across_seed_wilcoxon_from_enough_seeds():
@@ -179,6 +184,7 @@ def test_cluster_ci_is_wider_than_the_per_unit_ci_when_seeds_differ():
     var, base = _design(0.5)
     c = compare_pair("v", _crossed(var), "b", _crossed(base))
     assert (c.ci_high - c.ci_low) > 2 * (c.unit_ci_high - c.unit_ci_low)
+    assert (c.boot_ci_high - c.boot_ci_low) > 2 * (c.unit_ci_high - c.unit_ci_low)
     assert c.p_t > c.unit_p_t   # the seeds, not the pooled units, are the independent replicates
 
 
@@ -213,3 +219,61 @@ def test_split_key_names_the_training_seed_and_the_unit():
     assert split_key((("train_seed", 2), ("pair", 3))) == (2, (("pair", 3),))
     assert split_key(("pair", 3)) == (None, ("pair", 3))
     assert split_key(7) == (None, 7)
+
+
+def test_success_with_one_training_seed_is_compared_by_exact_mcnemar():
+    # 20 episodes: both succeed on 10, only the variant on 6, only the baseline on 1, neither on 3
+    var = np.array([1] * 10 + [1] * 6 + [0] * 1 + [0] * 3, dtype=float)
+    base = np.array([1] * 10 + [0] * 6 + [1] * 1 + [0] * 3, dtype=float)
+    keys = [(("train_seed", 0), ("episode", i)) for i in range(20)]
+    c = compare_pair("v", dict(zip(keys, var)), "b", dict(zip(keys, base)), units="episodes")
+    assert (c.test, c.note) == (MCNEMAR, ONE_SEED_NOTE)
+    assert c.p_t == pytest.approx(sst.binomtest(6, 7, 0.5).pvalue)   # only the 7 discordant episodes count
+    assert c.unit_p_t == pytest.approx(sst.ttest_rel(var, base).pvalue)   # the t stays as the secondary
+    same = compare_pair("v", dict(zip(keys, base)), "b", dict(zip(keys, base)))
+    assert same.p_t == 1.0   # no discordant episode: nothing tells them apart
+    # with several training seeds success is tested across seeds like any metric
+    keys3 = [(("train_seed", s), ("episode", i)) for s in range(3) for i in range(20)]
+    c3 = compare_pair("v", dict(zip(keys3, np.tile(var, 3))), "b", dict(zip(keys3, np.roll(np.tile(base, 3), 5))))
+    assert c3.test == "across seeds"
+
+
+def test_the_minimum_detectable_effect_gives_the_power_it_promises():
+    rng = np.random.default_rng(0)
+    for n in (3, 5):
+        d = min_detectable_effect(n)
+        assert t_power(d, n) == pytest.approx(0.8, abs=1e-4)
+        # Monte Carlo: per-seed differences of mean d and std 1 reject at 0.05 in about 80% of 4000 designs
+        draws = rng.normal(d, 1.0, (4000, n))
+        p = sst.ttest_1samp(draws, 0.0, axis=1).pvalue
+        assert np.mean(p < 0.05) == pytest.approx(0.8, abs=0.025)
+    # three seeds have little power: 47% at d_z 2, and Holm's first step over 22 tests needs d_z 15
+    assert t_power(2.0, 3) == pytest.approx(0.471, abs=0.002)
+    assert min_detectable_effect(3, alpha=0.05 / 22) > 15
+    assert min_detectable_effect(10) < min_detectable_effect(5) < min_detectable_effect(3)
+    assert math.isnan(min_detectable_effect(1))
+
+
+@pytest.mark.parametrize("seeds", [3, 5])
+@pytest.mark.parametrize("seed_sd,unit_sd", [(1.0, 0.5), (0.3, 1.0)])
+def test_the_primary_interval_covers_95_percent_on_the_crossed_design(seeds, seed_sd, unit_sd):
+    """Simulated crossed design (training seed x evaluation unit): the difference of a unit under a seed is
+    effect + seed effect + unit effect + noise, the units the same under every seed. The primary interval
+    (t on the per-seed differences) covers the effect on these units, for a new training seed, in 95% +- 2
+    of 2000 designs; the cluster bootstrap, kept as the secondary interval, covers far less when seeds
+    disagree (the issue's 87-92%)."""
+    rng = np.random.default_rng(seeds * 100 + int(10 * seed_sd))
+    hits = 0
+    boot_hits, boot_designs = 0, 200
+    for r in range(2000):
+        unit = rng.normal(0.0, unit_sd, 20)
+        d = 0.2 + rng.normal(0.0, seed_sd, (seeds, 1)) + unit[None] + rng.normal(0.0, 1.0, (seeds, 20))
+        target = 0.2 + unit.mean()
+        lo, hi = t_interval(d.mean(axis=1))
+        hits += lo <= target <= hi
+        if r < boot_designs and seed_sd > unit_sd:
+            blo, bhi = cluster_bootstrap(d, seed=r, resamples=999)
+            boot_hits += blo <= target <= bhi
+    assert hits / 2000 == pytest.approx(0.95, abs=0.02)
+    if seed_sd > unit_sd:
+        assert boot_hits / boot_designs < 0.92

@@ -174,6 +174,10 @@ def test_preset_override_replaces_the_preset_and_its_resolution():
     ({"preset": "huge"}, "preset"),
     ({"resources": {"sim_workers": 0}}, "resources.sim_workers"),
     ({"resources": {"collect_workers": 0}}, "resources.collect_workers"),
+    ({"analysis": {"primary": ["online_succes"]}}, "analysis.primary[0]"),
+    ({"analysis": {"primary": []}}, "analysis.primary"),
+    ({"analysis": {"primary": ["online_success", "online_success"]}}, "analysis"),
+    ({"analysis": {"alpha": 1.5}}, "analysis.alpha"),
 ])
 def test_bad_input_is_one_error_naming_the_field(change, field):
     err = refused({**BASE, **change}, field)
