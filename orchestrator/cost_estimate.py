@@ -9,8 +9,8 @@ The estimate counts each job's work from its typed configuration (episodes and t
 steps and clips, plans x candidates, rollouts of diagnostic pairs, encoded frames) and turns the work into
 time with the figures of ``FIGURES``, one declared table in which every number names where it comes from:
 
-- ``measured``: a benchmark or command of this repository, the figure it prints and the README table
-  that holds it;
+- ``measured``: a benchmark or command of this repository, the figure it prints and the docs page
+  table that holds it (docs/benchmarks.md, docs/science.md, docs/experiments.md);
 - ``data sheet``: a vendor's published peak;
 - ``assumption``: a utilisation no run of this code has measured yet (no GPU has run it), printed with
   every estimate beside what it implies (clips/s, ms per plan) and the benchmark figure that replaces it.
@@ -39,7 +39,7 @@ from dalewm.data.dataset import split_episodes
 from dalewm.diagnostics.cem_stage import stage_size
 from dalewm.diagnostics.runner import CEM_DIAGNOSTICS, POPULATION_DIAGNOSTICS
 from dalewm.planning.actions import FRAMESKIP
-from dalewm.planning.solvers import needs_gradient
+from dalewm.planning.solver_configs import needs_gradient
 from orchestrator.job_graph import DiagnoseJob, EvaluateJob, Job, JobGraph, JobKind, TrainJob
 from orchestrator.sweep import ResourcesSection
 
@@ -56,7 +56,7 @@ class Figure:
     source: str
 
 
-_README_ENVS = "README, Measured figures, Tasks table"
+_TASKS_TABLE = "docs/benchmarks.md, Tasks table"
 _TRAIN_FLOPS = ("bench/gpu_check.py count_step_flops (torch FlopCounterMode over forward + backward of "
                 "LeWorldModel.losses; on a GPU run, train.flops_per_step over the batch), dalewm variant, counted "
                 "on CPU batches of 4 and 8 PushT clips (the same per clip)")
@@ -70,10 +70,10 @@ FIGURES: dict[str, Figure] = {
                                         "(torch FlopCounterMode, dalewm) over its batch of 32 clips"),
     "plan_flop_per_candidate[paper]": Figure(
         0.1847e9, "FLOP per candidate, horizon 5", "measured",
-        "bench/bench_planner.py 'GFLOP per candidate' (the model's rollout), README Measured figures, Planner table"),
+        "bench/bench_planner.py 'GFLOP per candidate' (the model's rollout), docs/benchmarks.md, Planner table"),
     "plan_flop_per_candidate[small]": Figure(
         0.008996e9, "FLOP per candidate, horizon 5", "measured",
-        "bench/bench_planner.py 'GFLOP per candidate' (the model's rollout), README Measured figures, Planner table"),
+        "bench/bench_planner.py 'GFLOP per candidate' (the model's rollout), docs/benchmarks.md, Planner table"),
     "plan_flop_per_candidate[tiny]": Figure(
         0.0004447e9, "FLOP per candidate, horizon 5", "measured",
         "bench/bench_planner.py --presets tiny 'GFLOP per candidate' (the model's rollout)"),
@@ -92,65 +92,65 @@ FIGURES: dict[str, Figure] = {
         "plans)"),
     # -- CPU model work (per core) ---------------------------------------------------------------------------
     "cpu_train_clips_per_s[small]": Figure(72.1, "training clips per core-second", "measured",
-                                           "bench/bench_train.py, Lightning clips/s, one thread, README Measured "
-                                           "figures, Training table"),
+                                           "bench/bench_train.py, Lightning clips/s, one thread, docs/benchmarks.md, "
+                                           "Training table"),
     "cpu_train_clips_per_s[tiny]": Figure(437.7, "training clips per core-second", "measured",
-                                          "bench/bench_train.py, Lightning clips/s, one thread, README Measured "
-                                          "figures, Training table"),
+                                          "bench/bench_train.py, Lightning clips/s, one thread, docs/benchmarks.md, "
+                                          "Training table"),
     "sweep_train_clips_per_s[small]": Figure(0.46 * 64, "training clips/s of each of two trainings on 2 cores",
                                              "measured",
                                              "orchestrator sweep sweeps/tworoom_cpu.yaml: about 0.46 steps/s of batch "
-                                             "64 per training from the sweep's progress lines, README, the CPU "
+                                             "64 per training from the sweep's progress lines, docs/experiments.md, the CPU "
                                              "experiments (a check on the one-thread rate, not used for the estimate)"),
     "cpu_plan_candidates_per_s[paper]": Figure(439 / 2, "candidates per core-second", "measured",
                                                "bench/bench_planner.py, 439 candidates/s on 2 threads (20 requests, "
-                                               "one per call: the CPU default), README Planner table"),
+                                               "one per call: the CPU default), docs/benchmarks.md, Planner table"),
     "cpu_plan_candidates_per_s[small]": Figure(2705 / 2, "candidates per core-second", "measured",
                                                "bench/bench_planner.py, 2,705 candidates/s on 2 threads (20 "
-                                               "requests, one per call: the CPU default), README Planner table"),
+                                               "requests, one per call: the CPU default), docs/benchmarks.md, Planner table"),
     # -- simulators and renderers (one core) -----------------------------------------------------------------
     "sim_steps_per_s[pusht]": Figure(25189, "physics steps/s", "measured",
-                                     f"bench/bench_envs.py, PushT physics steps/s with expert actions, {_README_ENVS}"),
+                                     f"bench/bench_envs.py, PushT physics steps/s with expert actions, {_TASKS_TABLE}"),
     "sim_steps_per_s[tworoom]": Figure(123789, "steps/s", "measured",
-                                       f"bench/bench_envs.py, TwoRoom steps/s of one state, {_README_ENVS}"),
+                                       f"bench/bench_envs.py, TwoRoom steps/s of one state, {_TASKS_TABLE}"),
     "sim_steps_per_s[reacher]": Figure(61335, "steps/s", "measured",
-                                       f"bench/bench_mujoco_envs.py, Reacher steps/s, {_README_ENVS}"),
+                                       f"bench/bench_mujoco_envs.py, Reacher steps/s, {_TASKS_TABLE}"),
     "sim_steps_per_s[cube]": Figure(693, "steps/s", "measured",
-                                    f"bench/bench_mujoco_envs.py, Cube steps/s, {_README_ENVS}"),
+                                    f"bench/bench_mujoco_envs.py, Cube steps/s, {_TASKS_TABLE}"),
     "oracle_states_per_s[tworoom]": Figure(5.4e6, "states/s, step_batch on 300 rows", "measured",
-                                           f"bench/bench_envs.py, TwoRoom step_batch, {_README_ENVS}"),
+                                           f"bench/bench_envs.py, TwoRoom step_batch, {_TASKS_TABLE}"),
     "step_render_per_s[pusht,64]": Figure(6371, "steps with a frame /s", "measured",
-                                          f"bench/bench_envs.py, PushT step + render/s at 64 px, {_README_ENVS}"),
+                                          f"bench/bench_envs.py, PushT step + render/s at 64 px, {_TASKS_TABLE}"),
     "step_render_per_s[pusht,224]": Figure(4694, "steps with a frame /s", "measured",
-                                           f"bench/bench_envs.py, PushT step + render/s at 224 px, {_README_ENVS}"),
+                                           f"bench/bench_envs.py, PushT step + render/s at 224 px, {_TASKS_TABLE}"),
     "step_render_per_s[tworoom,64]": Figure(35925, "steps with a frame /s", "measured",
-                                            f"bench/bench_envs.py, TwoRoom step + render/s at 64 px, {_README_ENVS}"),
+                                            f"bench/bench_envs.py, TwoRoom step + render/s at 64 px, {_TASKS_TABLE}"),
     "step_render_per_s[tworoom,224]": Figure(29100, "steps with a frame /s", "measured",
-                                             f"bench/bench_envs.py, TwoRoom step + render/s at 224 px, {_README_ENVS}"),
+                                             f"bench/bench_envs.py, TwoRoom step + render/s at 224 px, {_TASKS_TABLE}"),
     "render_per_s[reacher,64]": Figure(1245, "frames/s", "measured",
-                                       f"bench/bench_mujoco_envs.py, Reacher renders/s at 64 px, {_README_ENVS}"),
+                                       f"bench/bench_mujoco_envs.py, Reacher renders/s at 64 px, {_TASKS_TABLE}"),
     "render_per_s[reacher,224]": Figure(407, "frames/s", "measured",
-                                        f"bench/bench_mujoco_envs.py, Reacher renders/s at 224 px, {_README_ENVS}"),
+                                        f"bench/bench_mujoco_envs.py, Reacher renders/s at 224 px, {_TASKS_TABLE}"),
     "render_per_s[cube,64]": Figure(28.7, "frames/s", "measured",
-                                    f"bench/bench_mujoco_envs.py, Cube renders/s at 64 px, {_README_ENVS}"),
+                                    f"bench/bench_mujoco_envs.py, Cube renders/s at 64 px, {_TASKS_TABLE}"),
     "render_per_s[cube,224]": Figure(20.5, "frames/s", "measured",
-                                     f"bench/bench_mujoco_envs.py, Cube renders/s at 224 px, {_README_ENVS}"),
+                                     f"bench/bench_mujoco_envs.py, Cube renders/s at 224 px, {_TASKS_TABLE}"),
     # -- the scripted experts and the PushT oracle -----------------------------------------------------------
     "expert_steps[pusht]": Figure(158, "raw steps per episode (it stops at success)", "measured",
-                                  "python -m dalewm.data.experts.pusht --episodes 100, README Data, experts table"),
+                                  "python -m dalewm.data.experts.pusht --episodes 100, docs/science.md, Data, experts table"),
     "expert_s_per_episode[pusht]": Figure(2.4, "core-seconds per episode (its own planning)", "measured",
-                                          "python -m dalewm.data.experts.pusht --episodes 100, README Data, experts "
-                                          "table"),
+                                          "python -m dalewm.data.experts.pusht --episodes 100, docs/science.md, Data, "
+                                          "experts table"),
     "expert_steps[cube]": Figure(66, "raw steps per episode (it stops when done)", "measured",
-                                 "python -m dalewm.data.experts.cube --episodes 100, README Data, experts table"),
+                                 "python -m dalewm.data.experts.cube --episodes 100, docs/science.md, Data, experts table"),
     "oracle_s_per_episode[pusht]": Figure(46 * 60 / 60, "core-seconds per episode at CEM 300 x 30, 50 steps",
                                           "measured",
                                           "orchestrator evaluate --model oracle --task pusht --episodes 20 "
-                                          "--eval-seeds 0 1 2: 46 minutes for 60 episodes in one process, README "
-                                          "Data, goal difficulty"),
+                                          "--eval-seeds 0 1 2: 46 minutes for 60 episodes in one process, "
+                                          "docs/science.md, Data, goal difficulty"),
 }
 
-# the protocol the PushT oracle figure was measured under (README Data: CEM 300 x 30, horizon 5, 50 steps)
+# the protocol the PushT oracle figure was measured under (docs/science.md, Data: CEM 300 x 30, horizon 5, 50 steps)
 _ORACLE_MEASURED = {"candidates": 300 * 30, "horizon": 5, "plans": 2}
 _MEASURED_RESOLUTIONS = (64, 224)
 _CLIP_DEFAULTS = inspect.signature(ClipDataset.__init__).parameters

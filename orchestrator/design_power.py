@@ -30,7 +30,7 @@ def power_lines(sweep: Sweep) -> list[str]:
         return [head + ": no arm to compare with the baseline"]
     if seeds < 2:
         return [head, f"  1 training seed: the primary tests cover evaluation variation only (success: exact McNemar "
-                      f"on the same episodes); no across-seed effect size can be stated; use 3 or more seeds for a claim"]
+                      "on the same episodes); no across-seed effect size can be stated; use 3 or more seeds for a claim"]
     first = min_detectable_effect(seeds, a.alpha / m, a.power)
     alone = min_detectable_effect(seeds, a.alpha, a.power)
     return [head, f"  {seeds} training seeds: a paired t across seeds detects with {a.power:.0%} power a standardised "

@@ -29,8 +29,7 @@ from pydantic import Field
 from dalewm.config import Config
 from dalewm.data.collect import CollectConfig
 from dalewm.diagnostics.config import DIAGNOSTICS, SOLVER_DIAGNOSTICS, DiagnosticsConfig
-from dalewm.planning.cem import CEMConfig
-from dalewm.planning.solvers import SolverConfig
+from dalewm.planning.solver_configs import CEMConfig, SolverConfig
 from dalewm.planning.evaluation import EvaluationConfig
 from dalewm.training.config import TrainConfig, TrainSettings
 from orchestrator.store import STORE_FORMAT

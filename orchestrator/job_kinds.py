@@ -24,7 +24,7 @@ import numpy as np
 
 from dalewm.config import Config
 from dalewm.data.collect import CollectConfig
-from dalewm.planning.cem import CEMConfig
+from dalewm.planning.solver_configs import CEMConfig
 from dalewm.results import StageResult
 from orchestrator.job_graph import (CONFIG_TYPES, AggregateJob, DiagnoseJob, EvaluateJob, Job, JobGraph, JobKind,
                                     TrainJob)

@@ -39,7 +39,7 @@ WILCOXON_MIN_SEEDS = 6
 ONE_SEED_NOTE = "1 training seed: evaluation variation only"
 ACROSS_SEEDS = "across seeds"
 PER_UNIT = "per unit"
-MCNEMAR = "per unit, McNemar"   # one training seed, a binary metric: exact test on the discordant units
+MCNEMAR = "per unit McNemar"   # one training seed, a binary metric: exact test on the discordant units
 ALPHA, POWER = 0.05, 0.8
 
 
@@ -79,7 +79,7 @@ class Comparison:
 
     ``test`` names the primary test (``p_t``, ``p_wilcoxon``, ``ci_*``): ``across seeds`` (per-seed means
     paired by training seed, t-interval on the per-seed differences), ``per unit`` (one training seed;
-    ``note`` then says that it covers evaluation variation only) or ``per unit, McNemar`` (one seed, a
+    ``note`` then says that it covers evaluation variation only) or ``per unit McNemar`` (one seed, a
     binary metric: ``p_t`` is McNemar's exact p). ``unit_*`` is the per-unit test pooled over seeds;
     ``boot_ci_*`` the cluster (several seeds) or paired (one seed) bootstrap interval. ``mean ± std`` is
     over ``std_over``; ``seed_diff_std`` is the std of the per-seed differences (NaN with one seed), the

@@ -1,6 +1,6 @@
 """The result store: one Zarr 3 hierarchy per store directory, written by the orchestrator alone.
 
-Layout (see ``LAYOUT`` for the README text)::
+Layout (see ``LAYOUT`` for the text of docs/results-store.md)::
 
     STORE/zarr.json                      root group; attrs.format = STORE_FORMAT ("dalewm-results/4")
     STORE/jobs/<job id>/zarr.json        one group per finished or failed job: attrs = the job record

@@ -30,8 +30,7 @@ from dalewm.diagnostics.config import DIAGNOSTICS, SOLVER_DIAGNOSTICS, Diagnosti
 from dalewm.envs import TASK_NAMES
 from dalewm.errors import InputError, input_error
 from dalewm.model.config import PRESETS, VARIANTS, resolve_weights
-from dalewm.planning.cem import CEMConfig
-from dalewm.planning.solvers import SolverConfig, needs_gradient
+from dalewm.planning.solver_configs import CEMConfig, SolverConfig, needs_gradient
 from dalewm.planning.evaluation import EvaluationConfig
 from dalewm.planning.references import REFERENCES, ROLES
 from dalewm.training.config import TrainSettings

@@ -8,15 +8,17 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterable, Iterator
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from pydantic import model_validator
 
 from dalewm.config import Config
-from dalewm.data.dataset import DatasetWriter, EpisodeRecord
 from dalewm.envs import TASK_NAMES, make
 from dalewm.version import code_version
+
+if TYPE_CHECKING:   # the Zarr dataset is imported where episodes are built or written: the config reads without it
+    from dalewm.data.dataset import EpisodeRecord
 
 
 class CollectConfig(Config):
@@ -66,6 +68,8 @@ def episode_seed(dataset_seed: int, index: int) -> int:
 
 def collect_episode(task, policy, seed: int, max_steps: int) -> EpisodeRecord:
     """Roll ``policy`` from ``task.reset(seed)``; stops early when the policy says it is done."""
+    from dalewm.data.dataset import EpisodeRecord
+
     state = task.reset(seed)
     policy.reset(task, seed)
     frames, states, task_states, actions = [task.render()], [state], [task.task_state(state)], []
@@ -107,6 +111,8 @@ def chunk_indices(n: int, chunk: int) -> list[list[int]]:
 def write_dataset(cfg: CollectConfig, out: str | os.PathLike, chunks: Iterator[tuple[list[int], list[EpisodeRecord]]],
                   *, overwrite: bool = False, on_episode: Callable[[int], None] | None = None) -> "os.PathLike":
     """Write episodes arriving as (indices, records) chunks in any order; episodes land in index order."""
+    from dalewm.data.dataset import DatasetWriter
+
     writer = DatasetWriter(out, overwrite=overwrite)
     pending: dict[int, EpisodeRecord] = {}
     next_index = 0

@@ -19,9 +19,7 @@ from pydantic import Discriminator, Field, Tag, model_validator
 
 from dalewm.config import Config
 from dalewm.diagnostics.summary import LOW_SUPPORT_BELOW
-from dalewm.planning.cem import CEMConfig
-from dalewm.planning.icem import ICEMConfig
-from dalewm.planning.mppi import MPPIConfig
+from dalewm.planning.solver_configs import CEMConfig, ICEMConfig, MPPIConfig
 
 # Real costs this close are one tie: far below any meaningful difference in px (PushT, TwoRoom), rad
 # (Reacher) or m (Cube), far above the ~1e-13 jitter a contact solver leaves on an object at rest.

@@ -27,34 +27,12 @@ seed and on the costs of its own candidates, never on which other requests share
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Literal
 
 import torch
-from pydantic import model_validator
-
-from dalewm.planning.solver import (CostFn, PopulationSettings, SolverResult, check_snapshot_rounds, goal_candidate,
-                                    start_mean)
+from dalewm.planning.solver import CostFn, SolverResult, check_snapshot_rounds, goal_candidate, start_mean
+from dalewm.planning.solver_configs import CEMConfig
 
 __all__ = ["CEMConfig", "CostFn", "cem"]
-
-
-class CEMConfig(PopulationSettings):
-    """Sizes of one CEM plan; the defaults are the paper's online configuration."""
-
-    kind: Literal["cem"] = "cem"
-    """Which solver this configures."""
-    var_scale: float = 1.0
-    """Initial proposal standard deviation in z-scored units (stable-worldmodel's ``var_scale``)."""
-    keep_mean: bool = True
-    """Replace the first sample of every iteration by the current mean (stable-worldmodel does)."""
-
-    @model_validator(mode="after")
-    def _check(self) -> "CEMConfig":
-        if self.elites < 2:
-            raise ValueError(f"CEMConfig.elites must be at least 2 (std of the elites), got {self.elites}")
-        if not float(self.var_scale) > 0 or self.var_scale == float("inf"):
-            raise ValueError(f"CEMConfig.var_scale must be a positive finite number, got {self.var_scale!r}")
-        return self
 
 
 def _noise(generators: list[torch.Generator], shape: tuple[int, ...], device: torch.device) -> torch.Tensor:

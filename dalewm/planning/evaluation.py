@@ -2,7 +2,7 @@
 
 Which held-out episodes are played (``episodes`` per evaluation seed, each from its own trajectory:
 ``dalewm.data.episodes``), how many raw steps each may take and how every plan is made (``solver``: CEM, iCEM, MPPI or gradient,
-``dalewm.planning.solvers``).
+``dalewm.planning.solver_configs``).
 A sweep's ``evaluate`` section embeds it, an evaluate job carries it to the workers and
 ``orchestrator evaluate`` generates its flags from it.
 """
@@ -12,9 +12,9 @@ from __future__ import annotations
 from pydantic import Field, NonNegativeInt, model_validator
 
 from dalewm.config import Config
-from dalewm.planning.cem import CEMConfig
-from dalewm.planning.mpc import BUDGET
-from dalewm.planning.solvers import SolverConfig
+from dalewm.planning.solver_configs import CEMConfig, SolverConfig
+
+BUDGET = 50  # raw steps per evaluation episode (the protocol's; dalewm.planning.mpc plays it)
 
 
 class EvaluationConfig(Config):

@@ -24,45 +24,11 @@ Batch invariance as in ``cem``: request r draws its noise from its own generator
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Literal
 
 import torch
-from pydantic import ConfigDict, model_validator
-
-from dalewm.planning.solver import (CostFn, SolverResult, SolverSettings, cheapest, check_cost_shape,
-                                    check_positive_finite, check_positive_ints, check_snapshot_rounds, gaussian_noise,
-                                    goal_candidate, kind_required, ranked, start_mean)
-
-
-class GradientConfig(SolverSettings):
-    """Sizes and knobs of one gradient plan."""
-
-    model_config = ConfigDict(json_schema_extra=kind_required)
-
-    kind: Literal["gradient"] = "gradient"
-    """Which solver this configures."""
-    restarts: int = 16
-    """Candidates optimised in parallel per request; the cheapest at the end is the plan."""
-    steps: int = 30
-    """Scoring rounds; an Adam step follows every round but the last (so steps - 1 updates)."""
-    lr: float = 0.1
-    """Adam learning rate (> 0), in z-scored units per step."""
-    var_scale: float = 1.0
-    """Standard deviation of the restarts around the initial mean in z-scored units."""
-
-    @model_validator(mode="after")
-    def _check(self) -> "GradientConfig":
-        check_positive_ints(self, ("restarts", "steps"))
-        check_positive_finite(self, ("lr", "var_scale"))
-        return self
-
-    @property
-    def rounds(self) -> int:
-        return self.steps
-
-    @property
-    def candidates_per_plan(self) -> int:
-        return self.restarts * self.steps
+from dalewm.planning.solver import (CostFn, SolverResult, cheapest, check_cost_shape, check_snapshot_rounds,
+                                    gaussian_noise, goal_candidate, ranked, start_mean)
+from dalewm.planning.solver_configs import GradientConfig
 
 
 def _differentiable_costs(cost: CostFn, candidates: torch.Tensor) -> torch.Tensor:

@@ -36,76 +36,12 @@ population shrinks, each snapshot holds its iteration's actual population.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
-from typing import Literal
 
 import torch
-from pydantic import ConfigDict, model_validator
-
-from dalewm.planning.solver import (CostFn, PopulationSettings, SolverResult, cheapest, check_positive_finite,
-                                    check_snapshot_rounds, gaussian_noise, goal_candidate, kind_required, score,
-                                    start_mean)
-
-
-class ICEMConfig(PopulationSettings):
-    """Sizes and knobs of one iCEM plan; the defaults follow the paper (and CEMConfig for the sizes)."""
-
-    model_config = ConfigDict(json_schema_extra=kind_required)
-
-    kind: Literal["icem"] = "icem"
-    """Which solver this configures."""
-    samples: int = 300
-    """Fresh candidates sampled per request at iteration 0 (N); later iterations sample fewer."""
-    var_scale: float = 1.0
-    """Initial proposal standard deviation in z-scored units."""
-    noise_beta: float = 2.0
-    """Exponent beta of the noise power spectrum ~ 1/f**beta along the horizon, in [0, 4]; 0 is white noise."""
-    population_decay: float = 1.25
-    """Decay gamma >= 1: iteration i samples max(2 * elites, int(samples * gamma**-i)) fresh candidates."""
-    keep_elites_fraction: float = 0.3
-    """Fraction in [0, 1] of the elites (rounded to a count) carried into the next iteration's population."""
-    momentum: float = 0.1
-    """Momentum alpha in [0, 1): mean = alpha * old mean + (1 - alpha) * elite mean, and the same for std."""
-    keep_mean: bool = True
-    """Replace the first fresh sample of every iteration by the current mean (paper: last iteration only)."""
-    shift_elites: bool = True
-    """Carry each plan's kept elites, shifted by the executed blocks, into the next MPC step's first
-    population (the paper always does; whatever warm_start says, which shifts the mean). A plan that
-    executes its whole horizon (receding_horizon = horizon, the project's protocol) carries nothing."""
-
-    @model_validator(mode="after")
-    def _check(self) -> "ICEMConfig":
-        if self.elites < 2:
-            raise ValueError(f"ICEMConfig.elites must be at least 2 (std of the elites), got {self.elites}")
-        if self.samples < 2 * self.elites:
-            raise ValueError(f"ICEMConfig.samples ({self.samples}) must be at least 2 * elites ({2 * self.elites}): "
-                             "the population never decays below 2 * elites")
-        check_positive_finite(self, ("var_scale",))
-        if not 0 <= self.noise_beta <= 4:
-            raise ValueError(f"ICEMConfig.noise_beta must lie in [0, 4], got {self.noise_beta!r}")
-        if not 1 <= self.population_decay < math.inf:
-            raise ValueError(f"ICEMConfig.population_decay must be a finite number >= 1 (a decay, not growth), "
-                             f"got {self.population_decay!r}")
-        if not 0 <= self.keep_elites_fraction <= 1:
-            raise ValueError(f"ICEMConfig.keep_elites_fraction must lie in [0, 1], got {self.keep_elites_fraction!r}")
-        if not 0 <= self.momentum < 1:
-            raise ValueError(f"ICEMConfig.momentum must lie in [0, 1) (1 never moves the proposal), "
-                             f"got {self.momentum!r}")
-        return self
-
-    @property
-    def kept_elites(self) -> int:
-        """Elites carried into the next iteration (and ``init_elites`` used at iteration 0)."""
-        return round(self.keep_elites_fraction * self.elites)
-
-    def population(self, iteration: int) -> int:
-        """Candidates scored per request at ``iteration``: the decayed fresh samples plus the kept elites."""
-        return max(2 * self.elites, int(self.samples * self.population_decay ** -iteration)) + self.kept_elites
-
-    @property
-    def candidates_per_plan(self) -> int:
-        return sum(self.population(i) for i in range(self.iterations))
+from dalewm.planning.solver import (CostFn, SolverResult, cheapest, check_snapshot_rounds, gaussian_noise,
+                                    goal_candidate, score, start_mean)
+from dalewm.planning.solver_configs import ICEMConfig
 
 
 def icem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: ICEMConfig, *,

@@ -37,10 +37,10 @@ from dalewm.data.dataset import Dataset, Split
 from dalewm.data.episodes import select_start_goals
 from dalewm.data.normalization import ActionNormalizer
 from dalewm.observations import Observations
+from dalewm.planning.evaluation import BUDGET
 from dalewm.planning.requests import PlanRequest, PlanResult
-from dalewm.planning.solvers import SolverConfig
+from dalewm.planning.solver_configs import SolverConfig
 
-BUDGET = 50  # raw steps per evaluation episode
 Planner = Callable[[Sequence[PlanRequest]], Sequence[PlanResult]]
 
 

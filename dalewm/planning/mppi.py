@@ -27,35 +27,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import Literal
 
 import torch
-from pydantic import ConfigDict, model_validator
-
-from dalewm.planning.solver import (CostFn, PopulationSettings, SolverResult, cheapest, check_positive_finite,
-                                    check_snapshot_rounds, gaussian_noise, goal_candidate, kind_required, score,
-                                    start_mean)
-
-
-class MPPIConfig(PopulationSettings):
-    """Sizes and knobs of one MPPI plan; the sizes match CEMConfig's for budget-matched comparisons."""
-
-    model_config = ConfigDict(json_schema_extra=kind_required)
-
-    kind: Literal["mppi"] = "mppi"
-    """Which solver this configures."""
-    temperature: float = 1.0
-    """Temperature lambda > 0 of the weights exp(-cost / lambda); smaller is greedier."""
-    noise_sigma: float = 1.0
-    """Standard deviation of the sampling noise in z-scored units (constant over iterations)."""
-    keep_mean: bool = True
-    """Replace the first sample of every iteration by the current mean."""
-
-    @model_validator(mode="after")
-    def _check(self) -> "MPPIConfig":
-        check_positive_finite(self, ("temperature",), " (the weights are exp(-cost / temperature))")
-        check_positive_finite(self, ("noise_sigma",))
-        return self
+from dalewm.planning.solver import (CostFn, SolverResult, cheapest, check_snapshot_rounds, gaussian_noise,
+                                    goal_candidate, score, start_mean)
+from dalewm.planning.solver_configs import MPPIConfig
 
 
 def mppi(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: MPPIConfig, *,

@@ -15,8 +15,7 @@ import numpy as np
 
 from dalewm.data.normalization import ActionNormalizer
 from dalewm.observations import Observations
-from dalewm.planning.cem import CEMConfig
-from dalewm.planning.solvers import SolverConfig
+from dalewm.planning.solver_configs import CEMConfig, SolverConfig
 
 
 @dataclass(frozen=True)

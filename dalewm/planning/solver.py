@@ -31,9 +31,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import torch
-from pydantic import Field, model_validator
 
-from dalewm.config import Config
+from dalewm.planning.solver_configs import SolverSettings
 
 CostFn = Callable[[torch.Tensor], torch.Tensor]
 """cost(candidates (R, S, H, block_dim) float32) -> (R, S) costs; lower is better."""
@@ -48,79 +47,6 @@ class SolverResult:
     elite_costs: torch.Tensor   # (R, E) their costs
     snapshots: dict[int, tuple[torch.Tensor, torch.Tensor]] = field(default_factory=dict)
     """round -> (candidates (R, S, H, block_dim), costs (R, S)): the population scored then."""
-
-
-class SolverSettings(Config):
-    """The settings every solver has: the plan's length and the MPC stride. Each solver's config also
-    defines ``rounds`` (scoring rounds of one plan: the valid snapshot indices are 0..rounds-1) and
-    ``candidates_per_plan`` (candidates scored per request in one plan: the budget solvers are matched on)."""
-
-    horizon: int = 5
-    """Action blocks per candidate (H); a block is 5 raw actions."""
-    receding_horizon: int = 5
-    """Blocks of the plan executed before replanning (MPC stride; 5 blocks = 25 raw actions)."""
-    goal_start: bool = Field(False, exclude_if=lambda on: not on)   # off, it is left out of job ids: plans are unchanged
-    """Start from the goal-action head's block: the initial proposal mean and one candidate per round;
-    DA-LeWM and all_heads checkpoints only (LeWM, the other variants and the oracle have no goal head)."""
-
-    @model_validator(mode="after")
-    def _check_horizon(self):
-        name = type(self).__name__
-        for key in ("horizon", "receding_horizon"):
-            value = getattr(self, key)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"{name}.{key} must be a positive integer, got {value!r}")
-        if self.receding_horizon > self.horizon:
-            raise ValueError(f"{name}.receding_horizon ({self.receding_horizon}) exceeds horizon ({self.horizon})")
-        return self
-
-
-class PopulationSettings(SolverSettings):
-    """The settings of a sampling solver: a population of candidates scored per round."""
-
-    samples: int = 300
-    """Candidates sampled per request and iteration (N)."""
-    iterations: int = 30
-    """Sample / score / update rounds (K)."""
-    elites: int = 30
-    """Cheapest candidates of an iteration: what refits the proposal (CEM, iCEM) or is returned (E)."""
-
-    @model_validator(mode="after")
-    def _check_population(self):
-        check_positive_ints(self, ("samples", "iterations", "elites"))
-        if self.elites > self.samples:
-            raise ValueError(f"{type(self).__name__}.elites ({self.elites}) exceeds samples ({self.samples})")
-        return self
-
-    @property
-    def rounds(self) -> int:
-        return self.iterations
-
-    @property
-    def candidates_per_plan(self) -> int:
-        return self.samples * self.iterations
-
-
-def kind_required(schema: dict) -> None:
-    """A solver config's JSON Schema names its ``kind`` as required: a mapping without one is a CEM, so
-    editors tell the solvers apart exactly as validation does."""
-    schema.setdefault("required", []).append("kind")
-
-
-def check_positive_ints(cfg: Config, names: Sequence[str]) -> None:
-    """ValueError naming ``<Config>.<field>`` unless each of ``names`` is a positive integer."""
-    for key in names:
-        value = getattr(cfg, key)
-        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-            raise ValueError(f"{type(cfg).__name__}.{key} must be a positive integer, got {value!r}")
-
-
-def check_positive_finite(cfg: Config, names: Sequence[str], why: str = "") -> None:
-    """ValueError naming ``<Config>.<field>`` unless each of ``names`` is a positive finite number."""
-    for key in names:
-        value = getattr(cfg, key)
-        if not 0 < value < math.inf:
-            raise ValueError(f"{type(cfg).__name__}.{key} must be a positive finite number{why}, got {value!r}")
 
 
 def check_snapshot_rounds(snapshot_iters: Sequence[int], rounds: int) -> tuple[int, ...]:

@@ -1,7 +1,7 @@
 """Training pieces behind dalewm.train.fit: the config, the seeded data order, the Lightning module,
-the schedule and the per-epoch recorder."""
+the schedule and the per-epoch recorder.
 
-from dalewm.training.config import TrainConfig
-from dalewm.training.module import NonFiniteLossError
-
-__all__ = ["TrainConfig", "NonFiniteLossError"]
+Import them from their modules (``dalewm.training.config``, ``dalewm.training.module``, ...): this package
+imports nothing itself, so reading a TrainConfig (the CLI, sweep files, the orchestrator) never loads
+Lightning or torch.
+"""

@@ -33,7 +33,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("evaluate", help="online MPC evaluation of a checkpoint (or a reference)",
                        description="Evaluation flags are the fields of dalewm.planning.evaluation.EvaluationConfig "
-                                   "and of the chosen solver's config (dalewm.planning.solvers).")
+                                   "and of the chosen solver's config (dalewm.planning.solver_configs).")
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--checkpoint", help="a trained model checkpoint")
     which.add_argument("--model", choices=list(REFERENCES),
@@ -52,9 +52,9 @@ def register(sub) -> None:
 
 
 def _solver_configs() -> dict[str, type]:
-    from dalewm.planning.solvers import SOLVERS
+    from dalewm.planning.solver_configs import CONFIGS
 
-    return {kind: config for kind, (config, _) in SOLVERS.items()}
+    return dict(CONFIGS)
 
 
 def evaluation_config(args):
@@ -79,7 +79,7 @@ def validate(args):
     from dalewm.data.dataset import open_dataset, split_episodes
     from dalewm.envs import TASK_NAMES
     from dalewm.planning.model_spec import model_info
-    from dalewm.planning.solvers import needs_gradient
+    from dalewm.planning.solver_configs import needs_gradient
     from workers.evaluation import check_compatible
 
     if args.task not in TASK_NAMES:

@@ -52,7 +52,7 @@ DEFAULT_PACE = 0.35           # speed of pushes and approaches, as a fraction of
 # Pace 0.35: at full pace the expert turned the T by a median 0.76 rad in the 24 steps between an
 # evaluation start and its goal, and the oracle planner (pose cost, the paper's CEM and 50-step budget)
 # solved 19 of 60 of those episodes; at half pace 48 of 60; at pace 0.35 the goals lie about a third as
-# far and the oracle reaches the 90% an evaluation's ceiling must (README, Data: goal difficulty).
+# far and the oracle reaches the 90% an evaluation's ceiling must (docs/science.md, Data: goal difficulty).
 
 # The T's outline (CoG frame) as edges (start, end, outward normal); see dalewm.envs.pusht.
 _T_OUTLINE = (
