@@ -6,7 +6,7 @@ The store is the synthetic one of the query and report tests (``tests/orchestrat
 Building it takes a few minutes; ``--store DIR`` keeps it for the next run. Best of ``--repeats`` per command,
 in CPU seconds of the child (user + system), which other load on the machine moves less than wall time.
 
-    python bench/bench_cli_latency.py --store /tmp/cli_store
+    python bench/bench_cli_latency.py --store runs/cli_store
 """
 
 from __future__ import annotations
