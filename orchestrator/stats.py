@@ -202,14 +202,16 @@ def t_interval(d: np.ndarray, level: float = 0.95) -> tuple[float, float]:
 
 
 def is_binary(*arrays: np.ndarray) -> bool:
-    """Whether every value is 0 or 1 (a success indicator)."""
-    return all(a.size and np.all((a == 0) | (a == 1)) for a in arrays)
+    """Whether the values are a success indicator: each 0 or 1, or each 0 or 100 (success in percent)."""
+    values = np.concatenate([np.asarray(a, dtype=np.float64).ravel() for a in arrays])
+    return bool(values.size) and any(bool(np.all((values == 0) | (values == level))) for level in (1.0, 100.0))
 
 
 def mcnemar_exact(x: np.ndarray, y: np.ndarray) -> float:
-    """Two-sided exact McNemar p of paired binary outcomes: a binomial test on the discordant units (1.0
-    when there are none: nothing tells the two apart)."""
-    b, c = int(np.sum((x == 1) & (y == 0))), int(np.sum((x == 0) & (y == 1)))
+    """Two-sided exact McNemar p of paired binary outcomes (0 and one positive level): a binomial test on the
+    discordant units (1.0 when there are none: nothing tells the two apart)."""
+    x, y = np.asarray(x) > 0, np.asarray(y) > 0
+    b, c = int(np.sum(x & ~y)), int(np.sum(~x & y))
     if b + c == 0:
         return 1.0
     return float(sst.binomtest(b, b + c, 0.5).pvalue)

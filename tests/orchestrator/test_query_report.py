@@ -13,7 +13,7 @@ from dalewm.errors import InputError
 from orchestrator.query import (by_real_cost, compare, filter_rows, format_compare, format_rows, has_training_seed,
                                 load_rows, parse_where, unit_samples)
 from orchestrator.report import write_report
-from orchestrator.stats import ONE_SEED_NOTE, compare_table, holm, per_seed_means, split_key
+from orchestrator.stats import MCNEMAR, ONE_SEED_NOTE, compare_table, holm, per_seed_means, split_key
 from tests.orchestrator.synthetic import SWEEP, fill
 
 
@@ -152,8 +152,10 @@ def test_one_training_seed_is_said_in_compare_and_in_every_report_table_with_p(t
     sweep = {**SWEEP, "name": "one", "train": {"seeds": [0], "epochs": 1}}
     store, _ = fill(tmp_path / "s", sweep=sweep)
     rows = compare(store, "lewm")
-    assert rows and all(r.comparison.test == "per unit" and r.comparison.note == ONE_SEED_NOTE for r in rows)
-    assert ONE_SEED_NOTE in format_compare(rows, "table")
+    assert rows and all(r.comparison.note == ONE_SEED_NOTE for r in rows)
+    # success on the same episodes by exact McNemar, every other metric by the per-unit paired t
+    assert all(r.comparison.test == (MCNEMAR if r.metric == "online_success" else "per unit") for r in rows)
+    assert ONE_SEED_NOTE in format_compare(rows, "table") and f"test={MCNEMAR}" in format_compare(rows, "table")
     text = write_report(store, tmp_path / "r").read_text()
     blocks = text.split("\n### ")[1:]
     with_p = [b for b in blocks if "p=" in b]

@@ -21,7 +21,7 @@ from orchestrator.job_graph import expand, is_reference_job, solver_labels
 from orchestrator.query import (compare, compare_solvers, filter_rows, format_compare, load_rows, parse_where,
                                 unit_samples)
 from orchestrator.report import write_report
-from orchestrator.stats import compare_table
+from orchestrator.stats import MCNEMAR, compare_table
 from orchestrator.store import ResultStore
 from orchestrator.sweep import load_sweep, parse_sweep
 from tests.orchestrator.synthetic import plan_real_stage, reference_stage, success_stage, train_stage, write_jobs
@@ -258,7 +258,7 @@ def test_compare_solvers_pairs_the_same_episodes_and_checkpoint_against_the_base
     lewm = next(r for r in rows if r.arm == "lewm").comparison
     assert (lewm.test, lewm.seeds, lewm.n) == ("across seeds", 3, 3 * 6)
     oracle = next(r for r in rows if r.arm == "oracle").comparison
-    assert (oracle.test, oracle.n) == ("per unit", 6)                       # no training seed
+    assert (oracle.test, oracle.n) == (MCNEMAR, 6)   # no training seed: success on the same episodes, McNemar
     text = format_compare(rows, "table")
     assert "solver" in text.splitlines()[0] and "x 1 solver (mppi)" in text and "against cem" in text
     stage = compare_solvers(grid_store, "cem", "cem_stage_spearman_mid")

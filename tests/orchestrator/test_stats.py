@@ -232,6 +232,12 @@ def test_success_with_one_training_seed_is_compared_by_exact_mcnemar():
     assert c.unit_p_t == pytest.approx(sst.ttest_rel(var, base).pvalue)   # the t stays as the secondary
     same = compare_pair("v", dict(zip(keys, base)), "b", dict(zip(keys, base)))
     assert same.p_t == 1.0   # no discordant episode: nothing tells them apart
+    # success stored in percent (0 or 100 per episode) is the same test
+    pct = compare_pair("v", dict(zip(keys, 100 * var)), "b", dict(zip(keys, 100 * base)), units="episodes")
+    assert pct.test == MCNEMAR and pct.p_t == c.p_t
+    # a continuous metric with one seed stays the paired t
+    cont = compare_pair("v", dict(zip(keys, var + 0.1 * np.arange(20))), "b", dict(zip(keys, base)))
+    assert cont.test == "per unit"
     # with several training seeds success is tested across seeds like any metric
     keys3 = [(("train_seed", s), ("episode", i)) for s in range(3) for i in range(20)]
     c3 = compare_pair("v", dict(zip(keys3, np.tile(var, 3))), "b", dict(zip(keys3, np.roll(np.tile(base, 3), 5))))
