@@ -61,13 +61,7 @@ def library() -> Path | None:
 
 
 def cpu_vendor() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("vendor_id"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+    return _cpuinfo().get("vendor_id") or platform.processor() or "unknown"
 
 
 def _cpuinfo() -> dict[str, str]:
