@@ -385,8 +385,11 @@ def _diagnose(job: Job, ctx: _Context, cost: KindCost) -> None:
     c: DiagnoseJob = job.config
     cfg, run = c.diagnostics, set(c.run)
     data = ctx.collect(c.dataset)
-    preset = ctx.jobs[c.train].config.preset
     rate = figure(f"sim_steps_per_s[{c.task}]")
+    if c.is_reference:   # the noisy oracle: every candidate it scores is a simulator rollout
+        _diagnose_oracle(c, data, rate, cost)
+        return
+    preset = ctx.jobs[c.train].config.preset
     candidates = plan_flops = sim = 0.0
     frames, plans = 0.0, 0
     if run & set(POPULATION_DIAGNOSTICS):   # one scored random population of the plan_real pairs, rolled out
@@ -411,6 +414,23 @@ def _diagnose(job: Job, ctx: _Context, cost: KindCost) -> None:
     gpu, cpu = _model_seconds(plan_flops, frames * encode_flop_per_frame(preset), preset,
                               ctx.resources[job.id].model_server_gpus > 0)
     cost.add(gpu_s=gpu, cpu_s=cpu + sim, plans=plans, candidates=candidates, frames=frames)
+
+
+def _diagnose_oracle(c: DiagnoseJob, data, rate: float, cost: KindCost) -> None:
+    """The noisy oracle's diagnoses: the model's and the real world's rollouts are both the simulator."""
+    cfg, run = c.diagnostics, set(c.run)
+    sim, plans, candidates = 0.0, 0, 0.0
+    if run & set(POPULATION_DIAGNOSTICS):   # scored and rolled out: twice the population
+        n = cfg.plan_real_pairs * cfg.candidates
+        candidates += n
+        sim += 2 * n * cfg.horizon * FRAMESKIP / rate
+    if run & set(CEM_DIAGNOSTICS):
+        solver = cfg.cem_stage_solver
+        plans += cfg.cem_pairs
+        candidates += cfg.cem_pairs * solver.candidates_per_plan
+        sim += cfg.cem_pairs * oracle_plan_seconds(c.task, solver)
+        sim += cfg.cem_pairs * (2 * stage_size(cfg) + solver.elites) * solver.horizon * FRAMESKIP / rate
+    cost.add(cpu_s=sim, plans=plans, candidates=candidates)
 
 
 _COSTERS = {JobKind.COLLECT: _collect, JobKind.TRAIN: _train, JobKind.EVALUATE: _evaluate,

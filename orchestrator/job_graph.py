@@ -124,15 +124,24 @@ class EvaluateJob(EvaluationConfig):
 
 
 class DiagnoseJob(Config):
-    """The offline diagnostics of one checkpoint."""
+    """The offline diagnostics of one checkpoint (``train``, ``epoch``), or of the noisy oracle at ``sigma``
+    (``reference`` ``noisy_oracle``: the calibration of ``diagnostics.calibration``)."""
 
     task: str
     dataset: str
-    train: str
-    epoch: int
+    train: str | None = None
+    epoch: int | None = None
     split_seed: int
     run: list[str]
     diagnostics: DiagnosticsConfig
+    reference: str | None = Field(None, exclude_if=lambda value: value is None)
+    """noisy_oracle; None: a checkpoint (left out of the id while None)"""
+    sigma: float | None = Field(None, exclude_if=lambda value: value is None)
+    """the noisy oracle's prediction error (task-state units)"""
+
+    @property
+    def is_reference(self) -> bool:
+        return self.reference is not None
 
 
 class AggregateJob(Config):
@@ -259,7 +268,7 @@ def expand(sweep: Sweep) -> JobGraph:
                     for job in checkpoint_jobs(sweep, train):
                         jobs.append(job)
                         results.append(job.id)
-        for job in reference_jobs(sweep, task, collect):
+        for job in reference_jobs(sweep, task, collect) + calibration_jobs(sweep, task, collect):
             jobs.append(job)
             results.append(job.id)
     trains = [j.id for j in jobs if j.kind == JobKind.TRAIN]
@@ -317,8 +326,27 @@ def reference_jobs(sweep: Sweep, task: str, collect: Job) -> list[Job]:
     return out
 
 
+NOISY_ORACLE = "noisy_oracle"
+
+
+def calibration_jobs(sweep: Sweep, task: str, collect: Job) -> list[Job]:
+    """The diagnose jobs of the noisy oracle, one per sigma of ``diagnostics.calibration``: every diagnostic
+    of ``diagnostics.run`` on ``collect``'s dataset, with the baseline's (first) diagnostics configuration,
+    so its numbers sit on the same pairs and candidates as the models'."""
+    d = sweep.diagnostics
+    sigmas = dataset_value(d.calibration, task) or []
+    if not d.run or not sigmas:
+        return []
+    cfg = sweep.diagnostics_config()
+    return [_make(JobKind.DIAGNOSE, DiagnoseJob(task=task, dataset=collect.id, split_seed=sweep.dataset.split_seed,
+                                                run=[n for n in DIAGNOSTICS if n in d.run], diagnostics=cfg,
+                                                reference=NOISY_ORACLE, sigma=float(sigma)),
+                  (collect.id,), f"{task} noisy oracle sigma={sigma:g} diagnose") for sigma in sigmas]
+
+
 def is_reference_job(job: Job | dict) -> bool:
-    """Whether an evaluate job evaluates a reference (no training job behind it)."""
+    """Whether an evaluate or diagnose job measures a reference (no training job behind it)."""
     if isinstance(job, Job):
-        return isinstance(job.config, EvaluateJob) and job.config.is_reference
-    return job.get("kind") == JobKind.EVALUATE and job.get("config", {}).get("reference") is not None
+        return isinstance(job.config, (EvaluateJob, DiagnoseJob)) and job.config.is_reference
+    return (job.get("kind") in (JobKind.EVALUATE, JobKind.DIAGNOSE)
+            and job.get("config", {}).get("reference") is not None)

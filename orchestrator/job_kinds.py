@@ -128,8 +128,11 @@ def run_train(job: Job, ctx: JobContext, resources: Resources) -> Outcome:
 
 
 def model_spec(job: Job, ctx: JobContext) -> dict:
-    """The checkpoint an evaluate or diagnose job measures."""
+    """The checkpoint an evaluate or diagnose job measures (a calibration diagnose job: the noisy oracle)."""
     c: EvaluateJob | DiagnoseJob = job.config
+    if isinstance(c, DiagnoseJob) and c.is_reference:
+        return {"kind": "oracle", "task": c.task, "dataset": str(ctx.outputs_of(c.dataset)["dataset"]),
+                "split_seed": c.split_seed, "sigma": c.sigma, "noise_seed": c.diagnostics.seed}
     path = ctx.outputs_of(c.train)["checkpoints"][str(c.epoch)]
     return {"kind": "checkpoint", "path": path, "split_seed": c.split_seed}
 
@@ -237,8 +240,8 @@ KINDS: dict[JobKind, KindSpec] = {
                             lambda job, r: Demand(r.train_cpus, r.train_gpus), _checkpoints_present),
     JobKind.EVALUATE: KindSpec(CONFIG_TYPES[JobKind.EVALUATE], (JobKind.COLLECT, JobKind.TRAIN), run_evaluate,
                                _evaluate_demand),
-    JobKind.DIAGNOSE: KindSpec(CONFIG_TYPES[JobKind.DIAGNOSE], (JobKind.TRAIN,), run_diagnose,
-                               lambda job, r: Demand(r.sim_workers, r.server_gpus)),
+    JobKind.DIAGNOSE: KindSpec(CONFIG_TYPES[JobKind.DIAGNOSE], (JobKind.COLLECT, JobKind.TRAIN), run_diagnose,
+                               lambda job, r: Demand(r.sim_workers, 0.0 if job.config.is_reference else r.server_gpus)),
     JobKind.AGGREGATE: KindSpec(CONFIG_TYPES[JobKind.AGGREGATE], (JobKind.TRAIN, JobKind.EVALUATE, JobKind.DIAGNOSE),
                                 run_aggregate, lambda job, r: Demand(0.0, 0.0), reads_store=True),
 }

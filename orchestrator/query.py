@@ -36,6 +36,9 @@ from orchestrator.store import DONE, ResultStore
 from orchestrator.job_graph import Arm, canonical_json, is_reference_job, solver_labels
 from orchestrator.sweep import WEIGHT_NAMES
 
+WEIGHT_COLUMNS = {name: f"{name}_weight" if name in ("reward", "value") else name for name in WEIGHT_NAMES}
+"""loss weight -> its column: ``reward`` and ``value`` are also metric names (the value probe) and the
+``value`` column, so their weights are ``reward_weight`` and ``value_weight``."""
 COLUMNS = ("sweep", "task", "variant", "arm", "alpha", "beta", "lambda_sig", "reward_weight", "value_weight",
            "train_seed", "epoch", "solver", "eval_seed", "metric", "real_cost", "value", "n", "undefined", "stage",
            "preset", "job")
@@ -62,7 +65,7 @@ class Unit:
 
     def columns(self) -> dict:
         return {"sweep": self.sweep, "task": self.task, "variant": self.variant, "arm": self.arm,
-                **{k: self.weights.get(k) for k in WEIGHT_NAMES}, "train_seed": self.train_seed,
+                **{column: self.weights.get(k) for k, column in WEIGHT_COLUMNS.items()}, "train_seed": self.train_seed,
                 "epoch": self.epoch, "solver": self.solver, "preset": self.preset}
 
 
@@ -121,7 +124,8 @@ def _units(store: ResultStore) -> list[tuple[Unit, dict, dict]]:
             solver = solvers.get(job["id"])
             if is_reference_job(job):
                 name = job["config"]["reference"]
-                out.append((Unit(sweep["name"], job["config"]["task"], name, name, {}, None, None,
+                arm = reference_arm(job["config"])
+                out.append((Unit(sweep["name"], job["config"]["task"], name, arm, {}, None, None,
                                  presets.get(job["config"]["task"]), None, solver), job, rec))
                 continue
             train = job if job["kind"] == "train" else jobs[job["config"]["train"]]
@@ -131,6 +135,12 @@ def _units(store: ResultStore) -> list[tuple[Unit, dict, dict]]:
                         int(c["seed"]), c["preset"], job["config"].get("epoch"), solver)
             out.append((unit, job, rec))
     return out
+
+
+def reference_arm(config: dict) -> str:
+    """A reference's arm label: its name, with the noisy oracle's sigma (``noisy_oracle(sigma=2)``)."""
+    sigma = config.get("sigma")
+    return config["reference"] if sigma is None else f"{config['reference']}(sigma={float(sigma):g})"
 
 
 def arm_values(store: ResultStore) -> dict[str, Arm]:

@@ -29,7 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
+from orchestrator.markdown_table import markdown_table as _table
 from orchestrator.plan_times import plan_times
+from orchestrator.report_calibration import calibration_section
+from orchestrator.report_probes import probe_outputs_section
 from orchestrator.query import (CompareRow, _units, arm_values, by_real_cost, by_solver, compare, compare_solvers,
                                 describe_family, holm_families, primary_solver, solver_coordinates, stage_real_cost,
                                 stage_solver, unit_noun, unit_samples)
@@ -37,7 +40,7 @@ from orchestrator.stats import (ACROSS_SEEDS, MCNEMAR, ONE_SEED_NOTE, PER_UNIT, 
                                 min_detectable_effect, per_seed_means, split_key, summarize)
 from orchestrator.store import ResultStore, now
 from orchestrator.sweep import AnalysisSection
-from dalewm.diagnostics.real_cost import metric_real_cost
+from dalewm.diagnostics.real_cost import REFERENCE_METRICS, metric_real_cost, reference_metric
 from dalewm.planning.oracle import oracle_cost
 from dalewm.envs import TASK_NAMES
 from dalewm.planning.references import REFERENCES, ROLES
@@ -46,6 +49,7 @@ SPEARMAN_EXCLUDED = {"cube": "tie-dominated real costs (random plans rarely touc
 SPEARMAN_METRICS = ("plan_real_spearman", "cem_stage_spearman_random", "cem_stage_spearman_mid",
                     "cem_stage_spearman_elite")
 PROBES_STAGE = "probes"
+CEILING_PREFIX = "probe_ceiling_"
 HOLM_NOTE = ("Holm: across the task's primary endpoints (Primary endpoints); a p marked exploratory is "
              "unadjusted and carries no claim.")
 
@@ -94,7 +98,8 @@ def shown_comparisons(store: ResultStore, sweep: str, baseline: str) -> list[Com
     primary = sweep_primary_solver(store, sweep)
     analysis = sweep_analysis(store, sweep)
     shown = [r for r in compare(store, baseline) if r.sweep == sweep and r.solver in (None, primary)
-             and not (r.task in SPEARMAN_EXCLUDED and r.metric in SPEARMAN_METRICS)]
+             and not (r.task in SPEARMAN_EXCLUDED and r.metric in SPEARMAN_METRICS)
+             and r.metric not in REFERENCE_METRICS]  # a reference cost's statistic: a ceiling, not a variant's
     last: dict[str, int] = {}
     for r in shown:
         if r.epoch is not None:
@@ -189,13 +194,22 @@ class Tables:
         return self.solver_list.get(sweep, [])
 
     def probe_metrics(self) -> tuple[str, ...]:
-        return tuple(self.stage_metrics.get(PROBES_STAGE, {}))
+        """The probes' metrics of a model (the perfect encoder's ceiling has its own table row)."""
+        return tuple(m for m in self.stage_metrics.get(PROBES_STAGE, {}) if not m.startswith(CEILING_PREFIX))
+
+    def ceiling_metrics(self) -> tuple[str, ...]:
+        return tuple(m for m in self.stage_metrics.get(PROBES_STAGE, {}) if m.startswith(CEILING_PREFIX))
 
     def other_metrics(self) -> tuple[str, ...]:
         """Every stored metric that no named table shows (a new diagnostic lands here by itself)."""
-        named = {"online_success", *SPEARMAN_METRICS, *self.probe_metrics()}
+        named = {"online_success", *SPEARMAN_METRICS, *REFERENCE_METRICS, *self.probe_metrics(),
+                 *self.ceiling_metrics()}
         found = dict.fromkeys(m for metrics in self.stage_metrics.values() for m in metrics)
         return tuple(m for m in found if m not in named)
+
+    def has_metric(self, sweep: str, task: str, metric: str) -> bool:
+        """Whether ``metric`` has units on ``task`` at the sweep's last epoch."""
+        return bool(self.samples.get((sweep, task, self.last_epoch.get((sweep, task)), metric)))
 
     def order(self, arm: str) -> tuple:
         """Sort key of an arm label: trained arms by their values (SPEC variant order), references after."""
@@ -208,7 +222,7 @@ class Tables:
     def arms(self, sweep: str, task: str | None = None) -> list[str]:
         """The trained arms (variants and their settings); references are listed by ``references``."""
         arms = {a for k, v in self.samples.items() if k[0] == sweep and (task is None or k[1] == task) for a in v
-                if a not in REFERENCES}
+                if a in self.arm_of}
         return sorted(arms, key=self.order)
 
     def references(self, sweep: str, task: str | None = None) -> list[str]:
@@ -319,13 +333,6 @@ def _test_sentence(rows: list[CompareRow]) -> str:
     if not parts:
         return ""
     return "; ".join(parts) + "."
-
-
-def _table(header: list[str], rows: list[list[str]]) -> list[str]:
-    if not rows:
-        return []
-    return ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|",
-            *("| " + " | ".join(r) + " |" for r in rows), ""]
 
 
 def _mean_std(c: dict | None, digits: int = 3, signed: bool = False) -> str:
@@ -613,10 +620,14 @@ def _sigreg_section(t: Tables, sweep: str) -> list[str]:
                          "cost range LeWM", "cost range No-SIG", "p"], rows)]
 
 
-REAL_COST_NOTE = ("Each value is measured against two real costs, side by side: `paper`, the paper's unweighted "
-                  "L2 of the diagnostic state (on PushT mostly agent velocity and blind to the block's angle), and "
-                  "`pose`, the agent position plus the T's pose in pixels (the oracle's planning cost), because "
-                  "a latent cost can only be judged aligned against a real cost that sees what decides success.")
+REAL_COST_NOTE = ("Each value is measured against several real costs, side by side: `paper`, the paper's "
+                  "unweighted L2 of the diagnostic state (on PushT mostly agent velocity and blind to the block's "
+                  "angle), `pose`, the agent position plus the T's pose in pixels (the oracle's planning cost), and "
+                  "`block`, the pose cost's T term alone, because a latent cost can only be judged aligned against "
+                  "a real cost that sees what decides success.")
+AGENT_ONLY_NOTE = ("agent-only: the same statistic, on the same candidates, for a cost that sees only the agent's "
+                   "final position (the pose cost's agent term); random plans mostly move the agent, so a model "
+                   "at or below it shows no knowledge of the block.")
 
 
 def _real_costs(t: Tables, sweep: str, task: str, metrics) -> list[str | None]:
@@ -640,24 +651,28 @@ def _spearman_section(t: Tables, sweep: str, baseline: str) -> list[str]:
         if t.units(sweep, task, "plan_real_spearman"):
             costs = _real_costs(t, sweep, task, ["plan_real_spearman"])
             rows = []
+            agent = t.has_metric(sweep, task, reference_metric("plan_real_spearman", "agent"))
             for arm in t.arms(sweep, task):
                 row = [arm]
                 for rc in costs:
                     c = t.cell(sweep, task, "plan_real_spearman", arm, real_cost=rc)
-                    row += ([_mean_std(c, 3, True), f"{c['positive']}/{c['n'] + c['undefined']}", str(c["undefined"]),
-                             _vs(t.comparison(sweep, task, "plan_real_spearman", arm, real_cost=rc))]
-                            if c else ["-"] * 4)
+                    ceiling = [_mean_std(t.cell(sweep, task, reference_metric("plan_real_spearman", "agent"), arm,
+                                                real_cost=rc), 3, True)] if agent else []
+                    row += ([_mean_std(c, 3, True), *ceiling, f"{c['positive']}/{c['n'] + c['undefined']}",
+                             str(c["undefined"]), _vs(t.comparison(sweep, task, "plan_real_spearman", arm, real_cost=rc))]
+                            if c else ["-"] * (4 + len(ceiling)))
                 if any(v != "-" for v in row[1:]):
                     rows.append(row)
-            header = ["variant"] + [_with_cost(h, rc, costs) for rc in costs for h in
-                                    ("Plan-Real Sp", "positive", "undefined", f"Δ vs {baseline} [95% CI], primary p")]
-            lines += [f"### Plan-Real Spearman ({task})", "",
+            heads = ("Plan-Real Sp", *(("agent-only",) if agent else ()), "positive", "undefined",
+                     f"Δ vs {baseline} [95% CI], primary p")
+            header = ["variant"] + [_with_cost(h, rc, costs) for rc in costs for h in heads]
+            lines += [] if not rows else [f"### Plan-Real Spearman ({task})", "",
                       "Positive pairs out of all; undefined pairs (constant cost vector) are excluded and "
                       "counted. " + t.notes(sweep, [task], ["plan_real_spearman"])
-                      + (" " + REAL_COST_NOTE if len(costs) > 1 else ""), "",
-                      *_table(header, rows)]
+                      + (" " + REAL_COST_NOTE if len(costs) > 1 else "") + (" " + AGENT_ONLY_NOTE if agent else ""),
+                      "", *_table(header, rows)]
         stages = [m for m in SPEARMAN_METRICS[1:] if t.units(sweep, task, m)]
-        if stages:
+        if stages and t.arms(sweep, task):
             costs = _real_costs(t, sweep, task, stages)
             rows = []
             for arm in t.arms(sweep, task):
@@ -667,11 +682,15 @@ def _spearman_section(t: Tables, sweep: str, baseline: str) -> list[str]:
                         c = t.cell(sweep, task, m, arm, real_cost=rc)
                         cmp = t.comparison(sweep, task, m, arm, real_cost=rc)
                         extra = f" (p={_p(cmp.p_t)}, {_holm(cmp)})" if cmp else ""
+                        ceiling = t.cell(sweep, task, reference_metric(m, "agent"), arm, real_cost=rc)
+                        extra += f" [agent-only {_f(ceiling['mean'], 3, True)}]" if ceiling else ""
                         row.append(f"{_f(c['mean'], 3, True)}{extra} n={c['n']}" if c else "-")
                 rows.append(row)
+            agent = any(t.has_metric(sweep, task, reference_metric(m, "agent")) for m in stages)
             lines += [f"### CEM-stage Spearman ({task})", "",
                       f"Mean at iteration 0 (random), mid and the final elites; p paired vs {baseline}. "
-                      + t.notes(sweep, [task], stages) + (" " + REAL_COST_NOTE if len(costs) > 1 else ""), "",
+                      + t.notes(sweep, [task], stages) + (" " + REAL_COST_NOTE if len(costs) > 1 else "")
+                      + (" In brackets: " + AGENT_ONLY_NOTE if agent else ""), "",
                       *_table(["variant", *[_with_cost(m.rsplit("_", 1)[1], rc, costs) for m in stages for rc in costs]],
                               rows)]
     return lines
@@ -705,7 +724,8 @@ def _support_section(t: Tables, store: ResultStore, sweep: str) -> list[str]:
             for j, label in enumerate(labels):
                 name = (diagnostic + (f" {label}" if label else "") + (f" ({rc})" if rc != "paper" else "")
                         + (f" [{solver}]" if solver else ""))
-                rows.append([unit.task, unit.arm, f"s{unit.train_seed}", name, str(rho2.shape[0]),
+                rows.append([unit.task, unit.arm, "-" if unit.train_seed is None else f"s{unit.train_seed}", name,
+                             str(rho2.shape[0]),
                              str(int(np.isnan(rho2[:, j]).sum())), str(int((d2[:, j] < below).sum())),
                              "excluded: " + SPEARMAN_EXCLUDED[unit.task] if unit.task in SPEARMAN_EXCLUDED else ""])
     if not rows:
@@ -743,7 +763,9 @@ def _sensitivity_section(t: Tables, sweep: str, weight: str, baseline: str) -> l
 
 
 def _metric_grid(t: Tables, sweep: str, metrics: tuple[str, ...], title: str, note: str,
-                 with_success: bool = False) -> list[str]:
+                 with_success: bool = False, ceiling: tuple[str, str, dict] | None = None) -> list[str]:
+    """One table per task: arms x metrics (one column per real cost where a metric has several).
+    ``ceiling``: (row label, sentence, metric -> the metric holding its ceiling), one more row."""
     lines = []
     for task in t.tasks(sweep):
         present = [m for m in metrics if t.units(sweep, task, m)]
@@ -764,8 +786,17 @@ def _metric_grid(t: Tables, sweep: str, metrics: tuple[str, ...], title: str, no
                            + (f" (p={_p(cmp.p_t_holm if cmp.family else cmp.p_t)}{'' if cmp.family else ', expl.'})"
                               if cmp else "") if c else "-")
             rows.append(row)
+        if ceiling is not None and rows:
+            label, sentence, of = ceiling
+            found = [next((c for arm in t.arms(sweep, task) for c in [t.cell(sweep, task, of[m], arm)] if c), None)
+                     if m in of else None for m, _, _ in cells]
+            if any(found):
+                rows.append([label, *[_f(c["mean"], 3) if c else "-" for c in found]])
+        said = f"{note} {sentence}" if ceiling is not None and rows and rows[-1][0] == ceiling[0] else note
+        if not rows:
+            continue
         lines += [f"### {title} ({task})", "",
-                  f"{note} {t.notes(sweep, [task], cols)}" + (f" {REAL_COST_NOTE}" if several else ""), "",
+                  f"{said} {t.notes(sweep, [task], cols)}" + (f" {REAL_COST_NOTE}" if several else ""), "",
                   *_table(["variant", *[label for _, _, label in cells]], rows)]
     return lines
 
@@ -924,6 +955,39 @@ def _disp_figure(store: ResultStore, t: Tables, sweep: str, out: Path) -> Path |
 
 # ---------------------------------------------------------------------------------------------------
 
+UNITS_CSV = "units.csv"
+
+
+def _shown_path(root) -> str:
+    """The store's path as the report names it: relative to the working directory when inside it (a report
+    committed from a checkout names ``runs/<sweep>``, not where that checkout lives), else as it is."""
+    import os
+
+    text = str(root)
+    if "://" in text:
+        return text
+    rel = os.path.relpath(text)
+    return text if rel.startswith("..") else rel
+
+
+def write_units_csv(store: ResultStore, path: Path, sweeps: list[str]) -> int:
+    """The reported sweeps' unit rows (``orchestrator.query.unit_rows``) as CSV; returns the row count."""
+    import csv
+
+    from orchestrator.query import COLUMNS, unit_rows
+
+    rows = [r for r in unit_rows(store) if r["sweep"] in sweeps]
+    if not rows:
+        return 0
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow([*COLUMNS, "unit"])
+        for r in rows:
+            unit = ";".join(f"{k}={v}" for k, v in r["unit"])
+            writer.writerow(["" if r.get(c) is None else r.get(c) for c in COLUMNS] + [unit])
+    return len(rows)
+
+
 def write_report(store: ResultStore, out: str | Path, sweeps: list[str] | None = None) -> Path:
     """Write ``out/report.md`` and its figures; returns the Markdown file's path."""
     out = Path(out)
@@ -932,7 +996,7 @@ def write_report(store: ResultStore, out: str | Path, sweeps: list[str] | None =
     baseline_of = {s["name"]: s.get("baseline", "lewm") for s in defs}
     tables = Tables(store, [s["name"] for s in defs], baseline_of)
     records = store.records()
-    lines = ["# DA-LeWM sweep report", "", f"Store `{store.root}`, written {now()}.", ""]
+    lines = ["# DA-LeWM sweep report", "", f"Store `{_shown_path(store.root)}`, written {now()}.", ""]
     for sdef in defs:
         name, baseline = sdef["name"], baseline_of[sdef["name"]]
         states = defaultdict(int)
@@ -943,17 +1007,27 @@ def write_report(store: ResultStore, out: str | Path, sweeps: list[str] | None =
             states[rec["state"] if rec else "missing"] += 1
         d = sdef.get("definition", {})
         lines += [f"## Sweep `{name}`", "", d.get("description", "") if isinstance(d, dict) else "", "",
-                  f"Jobs: {', '.join(f'{n} {s}' for s, n in sorted(states.items()))}. Baseline: `{baseline}`. "
-                  f"Preset: `{d.get('preset', '?') if isinstance(d, dict) else '?'}`.", ""]
+                  f"Jobs: {', '.join(f'{n} {s}' for s, n in sorted(states.items()))}. "
+                  + (f"Baseline: `{baseline}`. " if any(j.get("kind") == "train" for j in sdef["jobs"])
+                     else "No trained variant (references and calibration only). ")
+                  + f"Preset: `{d.get('preset', '?') if isinstance(d, dict) else '?'}`.", ""]
         sections = (_family_section(tables, name, baseline) + _success_section(tables, name, baseline)
                     + _difficulty_section(tables, name)
                     + _solver_section(tables, name) + _sigreg_section(tables, name)
-                    + _spearman_section(tables, name, baseline) + _support_section(tables, store, name)
+                    + _spearman_section(tables, name, baseline)
+                    + calibration_section(tables, store, name, lambda c: _f(c["mean"], 3, True) if c else "-",
+                                          _real_costs)
+                    + _support_section(tables, store, name)
                     + _sensitivity_section(tables, name, "beta", baseline)
                     + _sensitivity_section(tables, name, "alpha", baseline)
                     + _metric_grid(tables, name, tables.probe_metrics(), "Probes against online success",
                                    "Affine ridge probe R² on frozen latents; p: Holm-adjusted where the metric is a primary "
-                                   "endpoint, else unadjusted and exploratory (expl.).", True)
+                                   "endpoint, else unadjusted and exploratory (expl.).", True,
+                                   ("perfect single-frame encoder (ceiling)",
+                                    "The last row is each probe fitted on a perfect single-frame encoder (the state "
+                                    "outputs one frame determines) on the same split: the most one frame allows.",
+                                    {m: m.replace("probe_r2_", CEILING_PREFIX + "r2_", 1) for m in tables.probe_metrics()}))
+                    + probe_outputs_section(store, name, tables.last_epoch, tables.order, task_order)
                     + _metric_grid(tables, name, tables.other_metrics(), "Other diagnostics",
                                    "Every stored diagnostic not in a table above; n counts its units (pairs for a "
                                    "per-pair diagnostic, training seeds for one number per checkpoint); p: "
@@ -969,6 +1043,9 @@ def write_report(store: ResultStore, out: str | Path, sweeps: list[str] | None =
         if errs:
             lines += ["### Comparisons refused", ""] + [f"- {r.task} {r.metric} epoch {r.epoch}: {r.error}"
                                                           for r in errs] + [""]
+    if write_units_csv(store, out / UNITS_CSV, [s["name"] for s in defs]):
+        lines += ["## Unit rows", "", f"The per-unit rows behind the tables are in [{UNITS_CSV}]({UNITS_CSV}) "
+                  "(one row per episode, pair or training seed; `unit` names it): what the paired tests pair.", ""]
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path

@@ -22,8 +22,8 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import (Field, NonNegativeInt, PositiveFloat, PositiveInt, TypeAdapter, ValidationError, WrapValidator,
-                      model_validator)
+from pydantic import (Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, TypeAdapter, ValidationError,
+                      WrapValidator, model_validator)
 
 from dalewm.config import Config
 from dalewm.diagnostics.config import DIAGNOSTICS, SOLVER_DIAGNOSTICS, DiagnosticsConfig, is_sampling
@@ -174,11 +174,21 @@ class DiagnosticsSection(DiagnosticsConfig):
 
     run: list[Literal[DIAGNOSTICS]] = Field(default_factory=list)
     """diagnostics to run (an empty list: none)"""
+    calibration: list[NonNegativeFloat] | dict[str, list[NonNegativeFloat]] = Field(default_factory=list)
+    """sigmas of the noisy oracle (the simulator with N(0, sigma^2) error on its predictions, in task-state
+    units: px on PushT and TwoRoom, rad on Reacher, m on Cube), each run through every diagnostic of ``run``
+    on each task's dataset, so the report reads the models against known errors; a list for every task or
+    one per task ({pusht: [0, 1, 2, 4, 8], reacher: [0, 0.05]}); [] runs none"""
 
     @model_validator(mode="after")
     def _check_run(self):
         if len(set(self.run)) != len(self.run):
             raise ValueError("run: names a diagnostic twice")
+        for sigmas in (self.calibration.values() if isinstance(self.calibration, dict) else [self.calibration]):
+            if len(set(sigmas)) != len(sigmas):
+                raise ValueError("calibration: names a sigma twice")
+        if self.calibration and not self.run:
+            raise ValueError("calibration: runs the diagnostics of run, which is empty")
         return self
 
     def config(self, solver=None) -> DiagnosticsConfig:
@@ -186,7 +196,7 @@ class DiagnosticsSection(DiagnosticsConfig):
         None): the file's settings over the solver's over the defaults. A CEM that the flat CEM settings
         describe is given by them (so a CEM sweep's diagnose jobs keep the ids they had before ``solver``
         existed); any other sampling solver is the config's ``solver``; the file's own ``solver`` wins."""
-        given = {k: getattr(self, k) for k in self.model_fields_set if k != "run"}
+        given = {k: getattr(self, k) for k in self.model_fields_set if k not in ("run", "calibration")}
         if "solver" in given or solver is None or not is_sampling(solver):
             return DiagnosticsConfig(**given)
         sizes = {k: given.pop(k) for k in CEM_SHARED if k in given}
@@ -254,8 +264,10 @@ class Sweep(Config):
 
     name: str = Field(pattern=NAME_PATTERN)
     """sweep name (letters, digits, _ . -; at most 64): rows of the result store carry it"""
-    variants: dict[Literal[tuple(VARIANTS)], Grid | None] = Field(min_length=1)
-    """variant -> parameter grid, e.g. {dalewm: {beta: [0.03, 0.1, 0.3]}}; lists are crossed"""
+    variants: dict[Literal[tuple(VARIANTS)], Grid | None]
+    """variant -> parameter grid, e.g. {dalewm: {beta: [0.03, 0.1, 0.3]}}; lists are crossed; {} trains
+    nothing: the sweep measures each task's references and noisy-oracle calibration alone (is the task
+    solvable, where are the floors, what does a known error score) before any model is trained"""
     dataset: DatasetSection
     """dataset collection per task"""
     task: Task | None = None
@@ -422,6 +434,12 @@ def _check_variants(sweep: Sweep, where: str) -> None:
                     raise InputError(where, sub, "0 removes the head: use the variant without it instead")
             if len(set(map(float, vals))) != len(vals):
                 raise InputError(where, f"{path}.{key}", "lists a value twice")
+    if not sweep.variants:
+        if not ((sweep.evaluate is not None and sweep.evaluate.references) or sweep.diagnostics.calibration):
+            raise InputError(where, "variants", "no variant: a sweep that trains nothing measures only its "
+                                                "references (evaluate.references) and its calibration "
+                                                "(diagnostics.calibration), and this one has neither")
+        return
     if sweep.baseline not in sweep.variants:
         raise InputError(where, "baseline", f"{sweep.baseline!r} is not one of the sweep's variants")
     if len(variant_settings(sweep.baseline, sweep.variants[sweep.baseline])) != 1:
@@ -444,7 +462,7 @@ def _check_solvers(sweep: Sweep, where: str) -> None:
             raise InputError(where, "evaluate.solver", f"no solver plans variant {variant}: {why[0]}")
     oracle = "oracle" in sweep.evaluate.references
     for i, s in enumerate(solvers):
-        if all(unfit(s, w) for _, w in arms) and (not oracle or unfit(s, None)):
+        if arms and all(unfit(s, w) for _, w in arms) and (not oracle or unfit(s, None)):
             path = f"evaluate.solver[{i}]" if isinstance(sweep.evaluate.solver, list) else "evaluate.solver"
             raise InputError(where, path, f"plans nothing in this sweep: {unfit(s, arms[0][1])}")
 

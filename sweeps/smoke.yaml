@@ -33,6 +33,7 @@ diagnostics:
   stage_candidates: 8
   probe_max_transitions: 300
   disp_max_transitions: 300
+  calibration: {tworoom: [0, 4]}   # the noisy oracle at two prediction errors (px), through every diagnostic
 resources:
   sim_workers: 1
   train_cpus: 1

@@ -21,7 +21,7 @@ from dalewm.diagnostics.access import task_states
 from dalewm.diagnostics.config import DiagnosticsConfig
 from dalewm.diagnostics.runner import Progress, check_which, run_suite, subject_for
 from dalewm.envs import make
-from dalewm.envs.real_costs import real_cost_names, real_costs_batch
+from dalewm.envs.real_costs import real_cost_names, real_costs_batch, reference_cost_names
 from dalewm.observations import Observations
 from dalewm.planning.model_spec import check_spec
 from dalewm.results import StageResult
@@ -65,6 +65,7 @@ class SimWorkersWorld:
             raise ValueError("at least one simulation worker is needed")
         self.workers, self.task_name, self.task = list(workers), task_name, task
         self.real_costs = real_cost_names(task)
+        self.reference_costs = reference_cost_names(task)
 
     def final_states(self, states: np.ndarray, raw_actions: np.ndarray) -> RayPending:
         blocks = np.array_split(np.arange(len(states)), min(len(self.workers), len(states)))

@@ -6,8 +6,9 @@ server and the simulation workers). The diagnostics only ever ask for
   model: encode(obs) -> (B, D); latent_costs(start, goal, candidates) -> (R, S);
          plan(requests) -> PlanResults (with snapshots, elites and their predicted final latents)
   real:  final_states(states (N, Ds), raw_actions (N, T, A)) -> (N, Ds) after the T raw actions;
-         real_costs: the names of the task's real costs (``paper`` first; PushT adds ``pose``);
-         real_cost(name, final_states, goal_states) -> (N,); task_state(states) -> (N, Dt)
+         real_costs: the names of the task's real costs (``paper`` first; PushT adds ``pose``, ``block``);
+         reference_costs: costs scored like a latent cost beside them (PushT: ``agent``);
+         real_cost(name, final_states, goal_states) -> (N,) for either; task_state(states) -> (N, Dt)
 
 Calls that can run remotely return a ``Pending`` (``.result()`` blocks), so a caller can put model work
 and simulator work in flight together; the local implementations compute eagerly and return ``Ready``.
@@ -21,7 +22,7 @@ import numpy as np
 import torch
 
 from dalewm.envs import task_states
-from dalewm.envs.real_costs import real_cost_names, real_costs_batch
+from dalewm.envs.real_costs import real_cost_names, real_costs_batch, reference_cost_names
 from dalewm.observations import Observations
 from dalewm.planning.model_cost import context_grouped, default_requests_per_call, encode_grouped, goal_cost
 from dalewm.planning.planner import plan_mixed
@@ -52,6 +53,7 @@ class ModelAccess(Protocol):
 
 class RealWorld(Protocol):
     real_costs: tuple[str, ...]
+    reference_costs: tuple[str, ...]
 
     def final_states(self, states: np.ndarray, raw_actions: np.ndarray) -> Pending: ...
 
@@ -96,6 +98,7 @@ class LocalRealWorld:
     def __init__(self, task):
         self.task = task
         self.real_costs = real_cost_names(task)
+        self.reference_costs = reference_cost_names(task)
 
     def final_states(self, states: np.ndarray, raw_actions: np.ndarray) -> Ready:
         from dalewm.envs.base import rollout_batch

@@ -9,14 +9,15 @@ min(N, max(2E, 64)) = 64 candidates subsampled uniformly (seeded) from the popul
 the two rounds' populations: iCEM's decay), and elite, the last round's E cheapest candidates. Every
 solver projects its candidates onto the action box before scoring them
 (``dalewm.planning.projection``), so the population the model scored is exactly the one rolled out.
-One result per real cost of the task (``dalewm.diagnostics.real_cost``). The same runs feed
+One result per real cost of the task (``dalewm.diagnostics.real_cost``), each stage with the task's
+reference costs (PushT: agent only) ranked beside the model on the same candidates. The same runs feed
 elite_geometry (their predicted final latents and real final task states).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -27,6 +28,7 @@ from dalewm.diagnostics.config import DiagnosticsConfig
 from dalewm.diagnostics.outcomes import submit_outcomes
 from dalewm.diagnostics.pairs import PairSet, add_pairs
 from dalewm.diagnostics.pipeline import chunks, in_order
+from dalewm.diagnostics.plan_real import add_reference_spearman
 from dalewm.diagnostics.ranks import distinct_counts, spearman, tie_groups
 from dalewm.diagnostics.real_cost import real_cost_stage
 from dalewm.diagnostics.summary import summarize_pairs
@@ -48,6 +50,7 @@ class CemRuns:
     latent_cost: dict[str, np.ndarray]  # stage -> (P, n_stage)
     real_costs: dict[str, dict[str, np.ndarray]]  # real cost name -> stage -> (P, n_stage), ``paper`` first
     elite_task_state: np.ndarray        # (P, E, Dt) real final task states of the final elites
+    reference_costs: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # reference -> stage -> (P, n)
 
 
 def population(solver, round_: int) -> int:
@@ -115,6 +118,7 @@ def run_cem_stage(model: ModelAccess, real: RealWorld, normalizer: ActionNormali
     p = len(pairs)
     latent = np.empty((p, 2 * k + elites))
     real_cost = {name: np.empty_like(latent) for name in real.real_costs}
+    references = {name: np.empty_like(latent) for name in getattr(real, "reference_costs", ())}
     elite_states = None
     plans_all: list[PlanResult] = []
     planned = in_order(submit_plan(sl) for sl in chunks(p, cfg.pairs_per_call))
@@ -123,6 +127,8 @@ def run_cem_stage(model: ModelAccess, real: RealWorld, normalizer: ActionNormali
         latent[sl] = lat
         for name in real_cost:
             real_cost[name][sl] = res.costs[name]
+        for name in references:
+            references[name][sl] = res.reference_costs[name]
         if elite_states is None:
             elite_states = np.empty((p, elites, res.final_task_state.shape[-1]))
         elite_states[sl] = res.final_task_state[:, bounds["elite"]]
@@ -132,7 +138,8 @@ def run_cem_stage(model: ModelAccess, real: RealWorld, normalizer: ActionNormali
     iterations = {"random": 0, "mid": cfg.resolved_mid_iteration, "elite": cfg.cem_stage_solver.rounds - 1}
     return CemRuns(pairs, plans_all, iterations, {s: latent[:, b] for s, b in bounds.items()},
                    {name: {s: cost[:, b] for s, b in bounds.items()} for name, cost in real_cost.items()},
-                   elite_states)
+                   elite_states,
+                   {name: {s: cost[:, b] for s, b in bounds.items()} for name, cost in references.items()})
 
 
 def cem_stage_result(runs: CemRuns, cfg: DiagnosticsConfig, real_cost: str = PAPER) -> StageResult:
@@ -153,6 +160,9 @@ def cem_stage_result(runs: CemRuns, cfg: DiagnosticsConfig, real_cost: str = PAP
         summaries[stage] = summary.to_dict()
         out.add_metric(f"cem_stage_spearman_{stage}", summary.mean, summary.defined,
                        PerUnit("spearman", {"stage": stage}))
+        add_reference_spearman(out, f"cem_stage_spearman_{stage}",
+                               {name: costs[stage] for name, costs in runs.reference_costs.items()}, real[stage], cfg,
+                               suffix=f"_{stage}")
     out.attrs.update(stages=list(STAGES), stage_iterations=runs.iterations, summary=summaries,
                      solver=cfg.cem_stage_solver.to_dict(), stage_candidates=stage_size(cfg),
                      request_seeds=[request_seed(cfg.seed, i) for i in range(len(runs.pairs))])

@@ -5,12 +5,13 @@ The real costs of a candidate are those of the state s_H reached after its H x 5
 before anything scores them, so nothing is clipped here) from the pair's start state, against the
 pair's goal state (the dataset row start + 24), under every real cost the task has
 (``dalewm.envs.real_costs``): ``paper``, the unweighted L2 on the task's diagnostic state, and on
-PushT also ``pose``. None of them is shown to the planner.
+PushT also ``pose`` and ``block``; and under the task's reference costs (PushT: ``agent``). None of
+them is shown to the planner.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -23,6 +24,7 @@ from dalewm.envs.real_costs import PAPER
 class RealOutcome:
     costs: dict[str, np.ndarray]  # real cost name -> (P, N) real costs, ``paper`` first
     final_task_state: np.ndarray  # (P, N, Dt) diagnostic state after the candidate's raw actions
+    reference_costs: dict[str, np.ndarray] = field(default_factory=dict)  # reference cost name -> (P, N)
 
     @property
     def cost(self) -> np.ndarray:
@@ -39,9 +41,11 @@ class PendingOutcome:
     def result(self) -> RealOutcome:
         final = np.asarray(self._pending.result(), dtype=np.float64)
         p, n = self._shape
-        costs = {name: np.asarray(self._real.real_cost(name, final, self._goal), dtype=np.float64).reshape(p, n)
-                 for name in self._real.real_costs}
-        return RealOutcome(costs, self._real.task_state(final).reshape(p, n, -1))
+        def score(name: str) -> np.ndarray:
+            return np.asarray(self._real.real_cost(name, final, self._goal), dtype=np.float64).reshape(p, n)
+        return RealOutcome({name: score(name) for name in self._real.real_costs},
+                           self._real.task_state(final).reshape(p, n, -1),
+                           {name: score(name) for name in getattr(self._real, "reference_costs", ())})
 
 
 def submit_outcomes(real: RealWorld, normalizer: ActionNormalizer, start_states: np.ndarray,

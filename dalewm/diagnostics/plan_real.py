@@ -5,7 +5,8 @@ space (5 blocks) and projected onto the action box (``dalewm.planning.projection
 the actions the simulator executes) are scored by the model's latent cost (squared L2 of the last
 predicted latent to the goal latent) and by the real cost of the simulator rollout of the same
 candidate from the same start state; the per-pair Spearman (average ranks) is averaged over the
-defined pairs. One result per real cost of the task (``dalewm.diagnostics.real_cost``). The scored
+defined pairs. One result per real cost of the task (``dalewm.diagnostics.real_cost``), each with the
+same statistic for the task's reference costs beside it (PushT: the agent-only ceiling). The scored
 population is also what margin and cost_range_ratio summarise, so it is computed once
 (``score_population``).
 """
@@ -13,7 +14,7 @@ population is also what margin and cost_range_ratio summarise, so it is computed
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -25,7 +26,7 @@ from dalewm.diagnostics.outcomes import submit_outcomes
 from dalewm.diagnostics.pairs import PairSet, add_pairs
 from dalewm.diagnostics.pipeline import chunks, in_order
 from dalewm.diagnostics.ranks import distinct_counts, spearman, tie_groups
-from dalewm.diagnostics.real_cost import real_cost_stage
+from dalewm.diagnostics.real_cost import real_cost_stage, reference_metric
 from dalewm.diagnostics.summary import summarize_pairs
 from dalewm.envs.real_costs import PAPER
 from dalewm.planning.projection import project_blocks
@@ -40,6 +41,7 @@ class ScoredPopulation:
     candidates: np.ndarray   # (P, N, H, block_dim) float32, projected onto the action box
     latent_cost: np.ndarray  # (P, N) squared latent distance to the goal latent
     real_costs: dict[str, np.ndarray]  # real cost name -> (P, N), ``paper`` first
+    reference_costs: dict[str, np.ndarray] = field(default_factory=dict)  # reference cost -> (P, N)
 
     @property
     def real_cost(self) -> np.ndarray:
@@ -62,14 +64,17 @@ def score_population(model: ModelAccess, real: RealWorld, normalizer: ActionNorm
 
     latent = np.empty(cands.shape[:2])
     real_costs = {name: np.empty(cands.shape[:2]) for name in real.real_costs}
+    references = {name: np.empty(cands.shape[:2]) for name in getattr(real, "reference_costs", ())}
     for sl, lat, outcome in in_order(submit(sl) for sl in chunks(len(pairs), cfg.pairs_per_call)):
         latent[sl] = np.asarray(lat.result(), dtype=np.float64)
         res = outcome.result()
         for name in real_costs:
             real_costs[name][sl] = res.costs[name]
+        for name in references:
+            references[name][sl] = res.reference_costs[name]
         if progress:
             progress(sl.stop)
-    return ScoredPopulation(pairs, cands, latent, real_costs)
+    return ScoredPopulation(pairs, cands, latent, real_costs, references)
 
 
 def plan_real_result(pop: ScoredPopulation, cfg: DiagnosticsConfig, real_cost: str = PAPER) -> StageResult:
@@ -87,4 +92,17 @@ def plan_real_result(pop: ScoredPopulation, cfg: DiagnosticsConfig, real_cost: s
     out.add_array("real_cost", ("pair", "candidate"), real)
     out.add_metric("plan_real_spearman", summary.mean, summary.defined, PerUnit("spearman"))
     out.attrs.update(summary=summary.to_dict())
+    add_reference_spearman(out, "plan_real_spearman", pop.reference_costs, real, cfg)
     return out
+
+
+def add_reference_spearman(out: StageResult, metric: str, references: dict[str, np.ndarray], real: np.ndarray,
+                           cfg: DiagnosticsConfig, suffix: str = "") -> None:
+    """Beside ``metric``: the same per-pair Spearman with each reference cost (P, n) in the latent cost's
+    place, as array ``<reference>_only_spearman<suffix>`` (pair,) and metric ``reference_metric(metric, reference)``."""
+    for name, cost in references.items():
+        rho = spearman(cost, tie_groups(real, cfg.real_tie_tolerance))
+        summary = summarize_pairs(rho, distinct_counts(real, cfg.real_tie_tolerance), cfg.low_support_below)
+        array = f"{name}_only_spearman{suffix}"
+        out.add_array(array, ("pair",), rho)
+        out.add_metric(reference_metric(metric, name), summary.mean, summary.defined, PerUnit(array))

@@ -9,18 +9,37 @@ paper's in both, so the result store, queries and paired tests tell them apart b
 (the job record keeps each stage's ``real_cost``), never by parsing the name.
 cost_range_ratio and elite_geometry use no real cost (latent costs only; real final task states) and
 are stored once.
+
+Reference costs (PushT: ``agent``, the agent's position alone; ``dalewm.envs.real_costs``) are scored
+like a latent cost on the very candidates the model ranked: plan_real and cem_stage store, beside the
+model's Spearman against each real cost, the reference's (``plan_real_spearman_agent_only``,
+``cem_stage_spearman_<stage>_agent_only``). On PushT random plans mostly move the agent, so a latent
+that knows only the agent already ranks them well against ``pose``: a model is read against that ceiling.
 """
 
 from __future__ import annotations
 
-from dalewm.envs.real_costs import PAPER
+from dalewm.envs.real_costs import AGENT, PAPER
 from dalewm.results import StageResult
 
 REAL_COST_DIAGNOSTICS: tuple[str, ...] = ("plan_real", "cem_stage", "margin")
-REAL_COST_METRICS: frozenset[str] = frozenset({
-    "plan_real_spearman", "cem_stage_spearman_random", "cem_stage_spearman_mid", "cem_stage_spearman_elite",
-    "margin_p", "margin_kappa", "margin_tau_a"})
 SEPARATOR = "."
+RANK_METRICS: tuple[str, ...] = ("plan_real_spearman", "cem_stage_spearman_random", "cem_stage_spearman_mid",
+                                 "cem_stage_spearman_elite")
+"""The rank statistics that a reference cost is also scored on."""
+REFERENCE_COSTS: tuple[str, ...] = (AGENT,)
+
+
+def reference_metric(metric: str, reference: str) -> str:
+    """The name of ``metric`` computed with the reference cost ``reference`` in the latent cost's place."""
+    return f"{metric}_{reference}_only"
+
+
+REFERENCE_METRICS: dict[str, tuple[str, str]] = {reference_metric(m, r): (m, r) for m in RANK_METRICS
+                                                 for r in REFERENCE_COSTS}
+"""reference metric -> (the model's metric it stands beside, the reference cost)."""
+REAL_COST_METRICS: frozenset[str] = frozenset({*RANK_METRICS, "margin_p", "margin_kappa", "margin_tau_a",
+                                               *REFERENCE_METRICS})
 
 
 def real_cost_stage(diagnostic: str, real_cost: str = PAPER) -> StageResult:

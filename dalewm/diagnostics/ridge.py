@@ -54,15 +54,24 @@ def fit_ridge(x: np.ndarray, y: np.ndarray, l2: float = RIDGE_L2) -> AffineRidge
     return AffineRidge(coef, y_mean - x_mean @ coef)
 
 
+CONSTANT_RTOL = 1e-9
+
+
 def r2_per_output(y_true: np.ndarray, y_pred: np.ndarray) -> np.ndarray:
-    """1 - SSE_k / SST_k per output k (constant outputs: 1 if exact, else 0)."""
+    """1 - SSE_k / SST_k per output k (constant outputs: 1 if exact, else 0, as sklearn).
+
+    An output counts as constant when its spread is at the level of floating-point jitter (relative
+    ``CONSTANT_RTOL`` of its magnitude): a block at rest that a contact solver leaves wobbling by 1e-13 px
+    has no variance to explain, and 1 - SSE/SST would be a meaningless -1e16.
+    """
     y_true, y_pred = _as_2d(y_true), _as_2d(y_pred)
     if y_true.shape != y_pred.shape:
         raise ValueError(f"R^2 needs equal shapes, got {y_true.shape} and {y_pred.shape}")
     sse = ((y_true - y_pred) ** 2).sum(0)
     sst = ((y_true - y_true.mean(0)) ** 2).sum(0)
-    out = np.where(sse == 0, 1.0, 0.0)
-    varies = sst > 0
+    jitter = len(y_true) * (CONSTANT_RTOL * np.maximum(1.0, np.abs(y_true).max(0, initial=0.0))) ** 2
+    out = np.where(sse <= jitter, 1.0, 0.0)
+    varies = sst > jitter
     out[varies] = 1.0 - sse[varies] / sst[varies]
     return out
 

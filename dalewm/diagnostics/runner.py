@@ -29,7 +29,8 @@ from dalewm.diagnostics.geometry import elite_geometry_result
 from dalewm.diagnostics.margin import margin_result
 from dalewm.diagnostics.pairs import load_pairs
 from dalewm.diagnostics.plan_real import plan_real_result, score_population
-from dalewm.diagnostics.probes import probes_result, run_probes
+from dalewm.diagnostics.probe_targets import state_targets
+from dalewm.diagnostics.probes import perfect_encoder_scores, probes_result, run_probes
 from dalewm.diagnostics.real_cost import diagnostic_of
 from dalewm.diagnostics.transitions import encode_rows, held_out_transitions
 from dalewm.envs import make
@@ -152,9 +153,11 @@ def _encoding_diagnostics(which, model, subject, cfg, progress, out) -> None:
 
     if "probes" in sets:
         tr = sets["probes"]
-        scores = run_probes(tr, z(tr.rows), z(tr.next_rows), z(tr.goal_rows), seed=cfg.seed,
-                            test_fraction=cfg.probe_test_fraction, l2=cfg.probe_l2)
-        out["probes"] = probes_result(scores, tr)
+        targets = state_targets(ds.task, ds.task_state.shape[1])
+        kw = dict(seed=cfg.seed, targets=targets, test_fraction=cfg.probe_test_fraction, l2=cfg.probe_l2)
+        scores = run_probes(tr, z(tr.rows), z(tr.next_rows), z(tr.goal_rows), **kw)
+        ceiling = perfect_encoder_scores(tr, ds.task_state[tr.next_rows], ds.task_state[tr.goal_rows], **kw)
+        out["probes"] = probes_result(scores, tr, targets, ceiling)
     if "disp_action_spearman" in sets:
         tr = sets["disp_action_spearman"]
         out["disp_action_spearman"] = disp_action_result(tr, z(tr.rows), z(tr.next_rows))

@@ -47,7 +47,7 @@ import pymunk
 
 from dalewm.envs import render as rz
 from dalewm.envs.base import check_action, check_state, check_states, wrap_angle
-from dalewm.envs.real_costs import PAPER, POSE
+from dalewm.envs.real_costs import AGENT, BLOCK, PAPER, POSE
 
 WORLD_SIZE = 512.0
 AGENT_RADIUS = 15.0
@@ -341,6 +341,17 @@ def pose_latent_distance(a, b):
     return ((d[..., :2] ** 2).sum(-1)) ** 0.5 + ((d[..., 2:] ** 2).sum(-1)) ** 0.5
 
 
+def block_cost_batch(states: np.ndarray, goal_states: np.ndarray) -> np.ndarray:
+    """The pose cost's T term alone: RMS distance between corresponding points of the T (px)."""
+    return np.linalg.norm(block_embedding(states) - block_embedding(goal_states), axis=1)
+
+
+def agent_cost_batch(states: np.ndarray, goal_states: np.ndarray) -> np.ndarray:
+    """The pose cost's agent term alone: distance of the agent positions (px)."""
+    st, g = np.asarray(states, dtype=np.float64), np.asarray(goal_states, dtype=np.float64)
+    return np.linalg.norm(st[:, :2] - g[:, :2], axis=1)
+
+
 def pose_cost_batch(states: np.ndarray, goal_states: np.ndarray) -> np.ndarray:
     """PushT's pose cost of every row, in pixels: ||agent - goal agent|| + RMS T-point distance.
 
@@ -458,8 +469,10 @@ class PushT:
         g = check_state(self.name, goal_state, self.state_dim)
         return float(np.linalg.norm(s - g))
 
-    real_costs = (PAPER, POSE)
-    """The real costs the diagnostics measure against: the paper's 7-D L2 and the pose cost."""
+    real_costs = (PAPER, POSE, BLOCK)
+    """The real costs the diagnostics measure against: the paper's 7-D L2, the pose cost and its T term."""
+    reference_costs = (AGENT,)
+    """Scored like a latent cost beside every rank statistic: what a cost that sees only the agent gets."""
 
     def pose_cost(self, state: np.ndarray, goal_state: np.ndarray) -> float:
         """Agent-position distance plus the RMS distance between corresponding points of the T at the
@@ -471,6 +484,14 @@ class PushT:
     def pose_cost_batch(self, states: np.ndarray, goal_states: np.ndarray) -> np.ndarray:
         return pose_cost_batch(check_states(self.name, states, self.state_dim),
                                check_states(self.name, goal_states, self.state_dim))
+
+    def block_cost_batch(self, states: np.ndarray, goal_states: np.ndarray) -> np.ndarray:
+        return block_cost_batch(check_states(self.name, states, self.state_dim),
+                                check_states(self.name, goal_states, self.state_dim))
+
+    def agent_cost_batch(self, states: np.ndarray, goal_states: np.ndarray) -> np.ndarray:
+        return agent_cost_batch(check_states(self.name, states, self.state_dim),
+                                check_states(self.name, goal_states, self.state_dim))
 
     def block_at_goal(self, state: np.ndarray, goal_pose: tuple = GOAL_POSE) -> bool:
         """The block part of the success rule against a block pose (x, y, angle): position error

@@ -4,7 +4,9 @@
 (``dalewm.model.checkpoint.load_checkpoint(path).world_model(device)``).
 ``{'kind': 'oracle', 'task': str, 'dataset': str, 'split_seed': int = 0, 'cost': str | None = None}``:
 the simulator as a world model, with the action statistics of the dataset's training split, planning
-on the real cost ``cost`` (None: the task's ``ORACLE_COST``; ``OracleWorldModel``).
+on the real cost ``cost`` (None: the task's ``ORACLE_COST``; ``OracleWorldModel``); with ``'sigma':
+float`` (and ``'noise_seed': int = 0``) the noisy oracle, whose predictions carry N(0, sigma^2) error
+(``dalewm.planning.noisy_oracle``).
 ``{'kind': 'instance', 'model': WorldModel, 'task': str, 'norm': NormStats}``: an already built
 model object (tests and benchmarks; it is pickled to wherever it is loaded and keeps its device).
 
@@ -67,10 +69,15 @@ def _oracle_info(spec: dict, where: str):
     if ds.task != spec["task"]:
         raise InputError(str(spec["dataset"]), "task", f"is a {ds.task} dataset, the oracle spec says {spec['task']}")
     split = split_episodes(ds.num_episodes, seed=int(spec.get("split_seed", 0)))
-    info = ModelInfo(kind="oracle", name="oracle", task=ds.task, resolution=None, norm=ds.norm_stats(split.train),
+    info = ModelInfo(kind="oracle", name=oracle_name(spec), task=ds.task, resolution=None, norm=ds.norm_stats(split.train),
                      latent_dim=oracle_latent_dim(ds.task, spec.get("cost")), block_dim=FRAMESKIP * ds.raw_action_dim,
                      dataset_fingerprint=str(ds.attrs.get("fingerprint")))
     return ds, info
+
+
+def oracle_name(spec: dict) -> str:
+    """``oracle``, or ``noisy_oracle(sigma=2)`` for a spec with a sigma."""
+    return "oracle" if spec.get("sigma") is None else f"noisy_oracle(sigma={float(spec['sigma']):g})"
 
 
 def _instance_info(spec: dict) -> ModelInfo:
@@ -103,10 +110,16 @@ def load_world_model(spec: dict, device="cpu", where: str = "model") -> tuple[Wo
     if spec["kind"] == "oracle":
         from dalewm.planning.oracle import OracleWorldModel
 
+        from dalewm.planning.noisy_oracle import NoisyOracleWorldModel
+
         ds, info = _oracle_info(spec, where)
         try:
-            model = OracleWorldModel(info.task, ds.resolution, info.norm, cost=spec.get("cost"))
+            if spec.get("sigma") is None:
+                model = OracleWorldModel(info.task, ds.resolution, info.norm, cost=spec.get("cost"))
+            else:
+                model = NoisyOracleWorldModel(info.task, ds.resolution, info.norm, float(spec["sigma"]),
+                                              int(spec.get("noise_seed", 0)), cost=spec.get("cost"))
         except ValueError as exc:
-            raise InputError(where, "cost", str(exc)) from exc
+            raise InputError(where, "sigma" if "sigma" in str(exc) else "cost", str(exc)) from exc
         return model, info
     return spec["model"], _instance_info(spec)  # used as built, on its own device

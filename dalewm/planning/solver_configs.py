@@ -222,19 +222,52 @@ class GradientConfig(SolverSettings):
         return self.restarts * self.steps
 
 
+class GoalHeadConfig(SolverSettings):
+    """The goal head's control: no planning; the plan is the DA-LeWM goal-action head's block h_goal([z_t, z_g])
+    (projected onto the action box), repeated over the horizon and scored once. Run beside a goal-started
+    solver on the same episodes, it shows what the head achieves without the search (DA-LeWM and all_heads
+    checkpoints only). By default it re-asks the head every block (horizon 1): the head as a policy."""
+
+    model_config = ConfigDict(json_schema_extra=kind_required)
+
+    kind: Literal["goal_head"] = "goal_head"
+    """Which solver this configures."""
+    horizon: int = 1
+    """Blocks of the plan (the head's block repeated); the cost sees the latent after the last."""
+    receding_horizon: int = 1
+    """Blocks executed before the head is asked again (1: every 5 raw actions)."""
+    goal_start: bool = Field(True, exclude=True)
+    """Always on: the plan is the goal-action head's block (so left out of dumps, labels and ids)."""
+
+    @model_validator(mode="after")
+    def _check(self) -> "GoalHeadConfig":
+        if not self.goal_start:
+            raise ValueError("GoalHeadConfig.goal_start: the goal-head control plans nothing but the head's block; "
+                             "it cannot be turned off")
+        return self
+
+    @property
+    def rounds(self) -> int:
+        return 1
+
+    @property
+    def candidates_per_plan(self) -> int:
+        return 1
+
+
 def _kind(value) -> str:
     """A configuration's solver: its ``kind``; a mapping without one is the paper's CEM."""
     return value.get("kind", "cem") if isinstance(value, dict) else getattr(value, "kind", "cem")
 
 
 SolverConfig = Annotated[Annotated[CEMConfig, Tag("cem")] | Annotated[ICEMConfig, Tag("icem")]
-                         | Annotated[MPPIConfig, Tag("mppi")] | Annotated[GradientConfig, Tag("gradient")],
-                         Discriminator(_kind)]
+                         | Annotated[MPPIConfig, Tag("mppi")] | Annotated[GradientConfig, Tag("gradient")]
+                         | Annotated[GoalHeadConfig, Tag("goal_head")], Discriminator(_kind)]
 """Any solver's configuration; ``kind`` says which (none: cem)."""
 
 
 CONFIGS: dict[str, type[SolverSettings]] = {"cem": CEMConfig, "icem": ICEMConfig, "mppi": MPPIConfig,
-                                           "gradient": GradientConfig}
+                                           "gradient": GradientConfig, "goal_head": GoalHeadConfig}
 """kind -> its configuration type (``dalewm.planning.solvers.SOLVERS`` pairs each with its function)."""
 
 DIFFERENTIABLE = frozenset({"gradient"})

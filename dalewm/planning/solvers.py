@@ -13,17 +13,20 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from dalewm.planning.cem import CEMConfig, cem
+from dalewm.planning.goal_head_control import goal_head_control
 from dalewm.planning.gradient import GradientConfig, gradient
 from dalewm.planning.icem import ICEMConfig, icem
 from dalewm.planning.mppi import MPPIConfig, mppi
 from dalewm.planning.solver import SolverResult
-from dalewm.planning.solver_configs import DIFFERENTIABLE, SolverConfig, needs_gradient  # noqa: F401  (re-exported)
+from dalewm.planning.solver_configs import (DIFFERENTIABLE, GoalHeadConfig, SolverConfig,  # noqa: F401  (re-exported)
+                                            needs_gradient)
 
 SOLVERS: dict[str, tuple[type, Callable[..., SolverResult]]] = {
     "cem": (CEMConfig, cem),
     "icem": (ICEMConfig, icem),
     "mppi": (MPPIConfig, mppi),
     "gradient": (GradientConfig, gradient),
+    "goal_head": (GoalHeadConfig, goal_head_control),
 }
 """kind -> (its configuration type, its function)."""
 

@@ -28,6 +28,9 @@ def register(sub) -> None:
     model = p.add_mutually_exclusive_group(required=True)
     model.add_argument("--checkpoint", help="a trained checkpoint")
     model.add_argument("--model", choices=["oracle"], help="the simulator as the world model (validation)")
+    p.add_argument("--sigma", type=float, default=None,
+                   help="with --model oracle: the noisy oracle, N(0, sigma^2) error (task-state units: px on PushT "
+                        "and TwoRoom) on every predicted coordinate, to read diagnostics against a known error")
     p.add_argument("--task", required=True)
     p.add_argument("--dataset", required=True, help="the dataset the model was trained on (its held-out split is used)")
     p.add_argument("--which", default=",".join(DIAGNOSTICS), help=f"comma-separated, of: {', '.join(DIAGNOSTICS)}")
@@ -107,10 +110,14 @@ def validate(args):
     ds = open_dataset(args.dataset)
     if ds.task != args.task:
         raise InputError(args.dataset, "task", f"is a {ds.task} dataset, --task says {args.task}")
+    if args.sigma is not None and (args.checkpoint or not math.isfinite(args.sigma) or args.sigma < 0):
+        raise InputError("--sigma", str(args.sigma), "the noisy oracle's error: a number >= 0, with --model oracle")
     if args.checkpoint:
         spec = {"kind": "checkpoint", "path": args.checkpoint}
     else:
         spec = {"kind": "oracle", "task": args.task, "dataset": args.dataset}
+        if args.sigma is not None:
+            spec.update(sigma=args.sigma, noise_seed=cfg.seed)
     model, info = load_world_model(spec, "cpu")
     if info.task != args.task:
         raise InputError(args.checkpoint or "--model", "task", f"is a {info.task} model, --task says {args.task}")

@@ -88,7 +88,21 @@ def test_the_report_is_written_with_tables_and_figures(smoke_store):
     assert names[3:6] == ["oracle (reference: ceiling)", "greedy (reference: floor)", "random (reference: floor)"]
     assert all(ln.count("(n=6)") == 2 for ln in rows[3:6])  # 3 episodes x 2 evaluation seeds on both tasks
     assert "Plan-Real Spearman (tworoom)" in text and "### Figures" in text
+    # the noisy oracle at sigma 0 and 4 px beside the models: rank diagnostics respond, probes cannot
+    calibration = text.split("### Calibration: the noisy oracle (tworoom)")[1].split("\n### ")[0]
+    assert "| diagnostic | σ=0 | σ=4 | lewm | dalewm | responds to σ |" in calibration
+    assert "| plan_real_spearman | +1.000 |" in calibration
+    assert "| probe_r2_state | +1.000 | +1.000 |" in calibration and "no (identical)" in calibration
+    assert "### State probe per output (tworoom)" in text and "perfect single-frame encoder (ceiling)" in text
     assert (smoke_store / "reports" / "smoke" / "smoke_learning_curves.png").is_file()
+    # the unit rows behind the tables, as CSV beside the report: what the paired tests pair
+    import pandas as pd
+
+    from orchestrator.query import unit_rows
+
+    units = pd.read_csv(smoke_store / "reports" / "smoke" / "units.csv")
+    assert len(units) == sum(1 for _ in unit_rows(ResultStore(smoke_store))) and "[units.csv](units.csv)" in text
+    assert set(units["arm"]) >= {"lewm", "dalewm", "noisy_oracle(sigma=4)", "greedy"}
 
 
 def test_a_rerun_reuses_every_finished_job(smoke_store, capsys):

@@ -92,6 +92,10 @@ def plan_real_stage(job, train_job, undefined: int | None = None, real_cost: str
     ok = np.isfinite(rho)
     r.add_metric("plan_real_spearman", rho[ok].mean(), int(ok.sum()), PerUnit("spearman"))
     r.attrs["settings"] = {"candidates": 8}
+    if pose:  # PushT's agent-only ceiling: the same population ranked by the agent's distance alone
+        agent = np.full(len(PAIRS), 0.9)
+        r.add_array("agent_only_spearman", ("pair",), agent)
+        r.add_metric("plan_real_spearman_agent_only", 0.9, len(PAIRS), PerUnit("agent_only_spearman"))
     return r
 
 

@@ -65,6 +65,9 @@ def _bad_cases(tworoom, pusht, ckpt, tmp_path):
         "a solver's setting without --solver": (oracle + ["--temperature", "0.5"], "--temperature"),
         "a setting the solver does not have": (oracle + ["--solver", "mppi", "--var-scale", "2"], "--var-scale"),
         "a solver's setting out of range": (oracle + ["--solver", "icem", "--noise-beta", "5"], "--noise-beta"),
+        "a negative sigma": (oracle + ["--sigma", "-1"], "--sigma"),
+        "a sigma for a checkpoint": (["--checkpoint", ckpt, "--task", "tworoom", "--dataset", tworoom, "--sigma", "1"],
+                                     "--sigma"),
     }
 
 
@@ -82,7 +85,8 @@ CASES = ["unknown diagnostic", "missing checkpoint", "corrupt checkpoint", "miss
          "checkpoint of another task", "unknown task", "zero pairs", "negative samples", "one candidate",
          "zero workers", "elites above samples", "probes without enough held-out episodes",
          "too few held-out trajectories", "a solver that samples no population", "a solver's setting without --solver",
-         "a setting the solver does not have", "a solver's setting out of range"]
+         "a setting the solver does not have", "a solver's setting out of range", "a negative sigma",
+         "a sigma for a checkpoint"]
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -112,6 +116,16 @@ def test_oracle_in_process_json(tiny_tworoom, no_ray, capsys):
     assert out["margin"]["metrics"]["margin_p"]["value"] == 1.0 and out["margin"]["bound_holds"] == 3
     assert out["plan_real"]["real_cost"] == "paper" and out["plan_real"]["diagnostic"] == "plan_real"
     assert not any("." in name for name in out)  # TwoRoom has the paper's real cost only
+
+
+def test_the_sigma_flag_diagnoses_the_noisy_oracle(tiny_tworoom, no_ray, capsys):
+    argv = ["diagnose", "--model", "oracle", "--task", "tworoom", "--dataset", str(tiny_tworoom.path),
+            "--which", "plan_real", "--in-process", "--format", "json", *SMALL]
+    assert main(argv + ["--sigma", "0"]) == 0
+    exact = json.loads(capsys.readouterr().out)["plan_real"]["metrics"]["plan_real_spearman"]["value"]
+    assert main(argv + ["--sigma", "20"]) == 0
+    noisy = json.loads(capsys.readouterr().out)["plan_real"]["metrics"]["plan_real_spearman"]["value"]
+    assert exact == pytest.approx(1.0) and noisy < exact
 
 
 def test_the_solver_flag_picks_the_cem_stage_solver(tiny_tworoom, no_ray, capsys):
@@ -146,11 +160,13 @@ def test_pusht_json_carries_plan_real_for_both_real_costs(tiny_pusht, no_ray, ca
                "--which", "plan_real,cem_stage,margin,cost_range_ratio", "--in-process", "--format", "json", *SMALL])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
-    assert list(out) == ["plan_real", "plan_real.pose", "cem_stage", "cem_stage.pose", "cost_range_ratio",
-                         "margin", "margin.pose"]
-    assert [out[k]["real_cost"] for k in ("plan_real", "plan_real.pose", "cost_range_ratio")] == ["paper", "pose", None]
-    for name in ("plan_real", "plan_real.pose"):
-        assert set(out[name]["metrics"]) == {"plan_real_spearman"} and out[name]["diagnostic"] == "plan_real"
+    assert list(out) == ["plan_real", "plan_real.pose", "plan_real.block", "cem_stage", "cem_stage.pose",
+                         "cem_stage.block", "cost_range_ratio", "margin", "margin.pose", "margin.block"]
+    assert [out[k]["real_cost"] for k in ("plan_real", "plan_real.pose", "plan_real.block", "cost_range_ratio")] == [
+        "paper", "pose", "block", None]
+    for name in ("plan_real", "plan_real.pose", "plan_real.block"):
+        assert set(out[name]["metrics"]) == {"plan_real_spearman", "plan_real_spearman_agent_only"}
+        assert out[name]["diagnostic"] == "plan_real"
         assert out[name]["pairs"] == out["plan_real"]["pairs"]
     # PushT's oracle plans on the pose cost: against it the oracle is perfectly aligned
     assert out["plan_real.pose"]["metrics"]["plan_real_spearman"] == {"value": pytest.approx(1.0), "n": 3}

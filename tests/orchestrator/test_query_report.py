@@ -12,7 +12,7 @@ from scipy import stats as sst
 from dalewm.errors import InputError
 from orchestrator.query import (by_real_cost, compare, filter_rows, format_compare, format_rows, has_training_seed,
                                 load_rows, parse_where, unit_samples)
-from orchestrator.report import write_report
+from orchestrator.report import shown_comparisons, write_report
 from orchestrator.stats import MCNEMAR, ONE_SEED_NOTE, compare_table, holm, per_seed_means, split_key
 from tests.orchestrator.synthetic import SWEEP, fill
 
@@ -214,7 +214,8 @@ def test_real_cost_is_a_queryable_coordinate_paired_on_and_shown_side_by_side(tm
     store, _ = fill(tmp_path / "s", pose=True)
     rows = load_rows(store)
     pose = filter_rows(rows, where=parse_where(["real_cost=pose"]))
-    assert pose and {r["metric"] for r in pose} == {"plan_real_spearman", "margin_p", "margin_kappa", "margin_tau_a"}
+    assert pose and {r["metric"] for r in pose} == {"plan_real_spearman", "margin_p", "margin_kappa", "margin_tau_a",
+                                                    "plan_real_spearman_agent_only"}
     assert {r["stage"] for r in pose} == {"plan_real.pose", "margin.pose"}
     paper = filter_rows(rows, "plan_real_spearman", parse_where(["real_cost=paper"]))
     assert len(paper) == len(filter_rows(rows, "plan_real_spearman", parse_where(["real_cost=pose"]))) == 3 * 3 * 2
@@ -241,6 +242,12 @@ def test_real_cost_is_a_queryable_coordinate_paired_on_and_shown_side_by_side(tm
     header = next(line for line in plan_real.splitlines() if line.startswith("| variant"))
     assert "Plan-Real Sp (paper)" in header and "Plan-Real Sp (pose)" in header
     assert "because a latent cost can only be judged aligned against a real cost" in plan_real
+    # the agent-only ceiling beside the pose column, read as a ceiling and never tested as a variant
+    assert "agent-only (pose)" in header and "a cost that sees only the agent" in plan_real
+    lewm = next(line for line in plan_real.splitlines() if line.startswith("| lewm "))
+    assert "+0.900 ± 0.000" in lewm
+    assert not [r for r in shown_comparisons(store, "synth", "lewm") if r.metric.endswith("_agent_only")]
+    assert "plan_real_spearman_agent_only" not in text.split("### Other diagnostics (pusht)")[1].split("###")[0]
     other = text.split("### Other diagnostics (pusht)")[1].split("###")[0]
     assert "margin_p (paper)" in other and "margin_p (pose)" in other and "cost_range_ratio |" in other
 
@@ -265,3 +272,23 @@ def test_success_by_difficulty_groups_episodes_by_what_the_references_solve(synt
     oracle = [v for k, v in refs["oracle"].items() if episode(k) in hard]
     row = next(ln for ln in section.splitlines() if ln.startswith("| pusht | oracle (reference: ceiling) |"))
     assert row.split(" | ")[2] == f"{np.mean(oracle):.1f}"
+
+
+def test_every_column_of_a_row_is_filled_from_the_job_and_the_weights_keep_their_own_columns(tmp_path):
+    """A row carries exactly the COLUMNS; the reward and value loss weights are ``reward_weight`` and
+    ``value_weight``, never the metric's ``value``."""
+    from orchestrator.job_graph import Arm
+    from orchestrator.query import COLUMNS, Unit
+    from orchestrator.sweep import VARIANT_WEIGHTS
+
+    weights = VARIANT_WEIGHTS["all_heads"]
+    unit = Unit("s", "pusht", "all_heads", "all_heads", weights, Arm(variant="all_heads", **weights), 0, "tiny", 1)
+    cols = unit.columns()
+    assert set(cols) <= set(COLUMNS) and "value" not in cols and "reward" not in cols
+    assert (cols["reward_weight"], cols["value_weight"]) == (weights["reward"], weights["value"])
+    assert weights["reward"] > 0 and weights["value"] > 0
+    store, _ = fill(tmp_path / "s")
+    rows = load_rows(store)
+    assert rows and all(set(r) == set(COLUMNS) for r in rows)
+    dalewm = [r for r in rows if r["variant"] == "dalewm"]
+    assert dalewm and all(r["reward_weight"] == 0.0 and r["beta"] > 0 for r in dalewm)

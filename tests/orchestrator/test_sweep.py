@@ -39,7 +39,7 @@ def refused(data, field_part: str):
 
 
 SHIPPED = ["beta", "variants", "cross_env", "learning_curve", "alpha", "smoke", "tworoom_cpu", "pusht_cpu",
-           "planners_tworoom", "planners_pusht"]
+           "planners_tworoom", "planners_pusht", "calibration_cpu"]
 
 
 def test_the_list_of_shipped_sweep_files_is_complete():
@@ -139,6 +139,47 @@ def test_references_run_once_per_dataset_with_ids_that_ignore_the_variants():
     longer = expand(parsed(evaluate={**BASE["evaluate"], "budget": 60}))
     assert not {j.id for j in longer.of_kind("evaluate")} & {j.id for j in expand(parsed()).of_kind("evaluate")}
     assert not set(REFERENCES) & set(VARIANT_WEIGHTS)  # a reference's name never reads as a variant's
+
+
+def test_the_noisy_oracle_calibration_is_one_diagnose_job_per_task_and_sigma():
+    base = expand(parsed())
+    graph = expand(parsed(diagnostics={**BASE["diagnostics"], "calibration": [0, 2, 8]}))
+    new = [j for j in graph.jobs if j.id not in {b.id for b in base.jobs}]
+    calibration = [j for j in new if j.kind == "diagnose"]
+    assert [j.config.sigma for j in calibration] == [0.0, 2.0, 8.0]
+    assert {j.kind for j in new} == {"diagnose", "aggregate"}  # every other job keeps its id
+    collect = graph.of_kind("collect")[0]
+    model_diagnosis = next(j for j in graph.of_kind("diagnose") if not is_reference_job(j))
+    for j in calibration:
+        assert is_reference_job(j) and j.config.reference == "noisy_oracle" and j.deps == (collect.id,)
+        assert j.config.train is None and j.config.epoch is None and j.config.run == ["plan_real"]
+        assert j.config.diagnostics == model_diagnosis.config.diagnostics  # the models' pairs and candidates
+    assert set(graph.of_kind("aggregate")[0].deps) >= {j.id for j in calibration}
+    per_task = expand(parse_sweep({**BASE, "tasks": ["pusht", "tworoom"], "task": None,
+                                   "diagnostics": {**BASE["diagnostics"], "calibration": {"tworoom": [1]}}}, "t.yaml"))
+    assert [(j.config.task, j.config.sigma) for j in per_task.of_kind("diagnose") if is_reference_job(j)] == [
+        ("tworoom", 1.0)]
+    refused({**BASE, "diagnostics": {**BASE["diagnostics"], "calibration": [1, 1]}}, "diagnostics")
+    refused({**BASE, "diagnostics": {**BASE["diagnostics"], "calibration": [-1]}}, "diagnostics.calibration")
+    refused({**BASE, "diagnostics": {"run": [], "calibration": [1]}}, "diagnostics")
+
+
+def test_a_sweep_without_variants_measures_references_and_calibration_on_the_experiments_datasets():
+    calibration = load_sweep(SWEEPS / "calibration_cpu.yaml")
+    graph = expand(calibration)
+    assert Counter(j.kind for j in graph.jobs) == {"collect": 2, "evaluate": 6, "diagnose": 10, "aggregate": 1}
+    # the same collection as the CPU experiments: the same datasets, episodes and reference jobs
+    for name in ("pusht_cpu", "tworoom_cpu"):
+        experiment = expand(load_sweep(SWEEPS / f"{name}.yaml"))
+        shared = {j.id for j in experiment.jobs if j.kind == "collect" or is_reference_job(j)}
+        assert shared <= {j.id for j in graph.jobs}
+        pairs = next(j for j in experiment.of_kind("diagnose")).config.diagnostics
+        for j in graph.of_kind("diagnose"):
+            if j.config.task == experiment.sweep.task_list[0]:
+                assert (j.config.diagnostics.plan_real_pairs, j.config.diagnostics.cem_pairs,
+                        j.config.diagnostics.seed) == (pairs.plan_real_pairs, pairs.cem_pairs, pairs.seed)
+    nothing = {**BASE, "variants": {}, "evaluate": {**BASE["evaluate"], "references": []}}
+    refused(nothing, "variants")
 
 
 def test_unknown_or_repeated_references_are_refused():

@@ -45,3 +45,22 @@ def test_a_goal_start_without_a_goal_head_is_refused(tmp_path, capsys, change, r
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "goal-action head" in err, err
     assert not store.exists()
+
+
+def test_the_goal_head_control_is_a_solver_of_the_grid_beside_the_goal_started_cem():
+    cem = {"samples": 16, "iterations": 2, "elites": 4}
+    grid = [cem, {**cem, "goal_start": True}, {"kind": "goal_head"}]
+    data = {**BASE, "variants": {"lewm": {}, "dalewm": {}}, "baseline": "dalewm",
+            "evaluate": {**BASE["evaluate"], "solver": grid}}
+    graph = expand(parse_sweep(data, "g.yaml"))
+    planned = [(j.label, j.config.solver.kind) for j in graph.of_kind("evaluate") if j.config.solver is not None]
+    # DA-LeWM is planned by all three on the same episodes; LeWM has no goal head: the plain CEM alone
+    assert sorted((label.split()[1], kind) for label, kind in planned) == [
+        ("dalewm", "cem"), ("dalewm", "cem"), ("dalewm", "goal_head"), ("lewm", "cem")]
+    control = next(j for j in graph.of_kind("evaluate") if j.config.solver and j.config.solver.kind == "goal_head")
+    assert control.config.solver.candidates_per_plan == 1 and control.config.solver.receding_horizon == 1
+    assert control.label.endswith("evaluate goal_head")
+    # it scores no population: no CEM-stage diagnosis runs with it
+    diagnosed = expand(parse_sweep({**data, "diagnostics": {"run": ["cem_stage"], "cem_pairs": 3}}, "g.yaml"))
+    stage_solvers = [j.config.diagnostics.cem_stage_solver.kind for j in diagnosed.of_kind("diagnose")]
+    assert stage_solvers and set(stage_solvers) == {"cem"}

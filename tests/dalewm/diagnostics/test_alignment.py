@@ -8,6 +8,8 @@ eta = 0, p = 1. A model whose latents are noise must average Plan-Real ~ 0.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 import torch
@@ -32,9 +34,13 @@ def test_oracle_is_perfectly_aligned(fixture, request):
     res = run_local_spec(["plan_real", "cem_stage", "margin", "cost_range_ratio"], oracle_spec(ds), ds, SMALL)
     rc = ORACLE_REAL_COST[ds.task]
     suffix = "" if rc == "paper" else f".{rc}"
-    costs = ("paper", "pose") if ds.task == "pusht" else ("paper",)
+    costs = ("paper", "pose", "block") if ds.task == "pusht" else ("paper",)
     named = [f"{d}{'' if c == 'paper' else '.' + c}" for d in ("plan_real", "cem_stage") for c in costs]
     assert list(res) == named + ["cost_range_ratio"] + [n.replace("cem_stage", "margin") for n in named[len(costs):]]
+    if ds.task == "pusht":
+        check_agent_only_ceiling(res)
+    else:  # no reference cost: no reference metric
+        assert not [m for r in res.values() for m in r.metrics if m.endswith("_only")]
     for name, result in res.items():
         assert result.stage == name
         assert result.attrs.get("real_cost") == (None if name == "cost_range_ratio" else name.partition(".")[2] or "paper")
@@ -70,6 +76,28 @@ def test_oracle_is_perfectly_aligned(fixture, request):
     assert m.arrays["holds"][1].all()
     assert m.metrics["margin_p"].value == 1.0 and m.metrics["margin_tau_a"].value == pytest.approx(1.0)
     assert res["cost_range_ratio"].metrics["cost_range_ratio"].value > 1.0
+
+
+def check_agent_only_ceiling(res) -> None:
+    """PushT: the pose cost is its agent term plus its block term, so the agent-only cost of every candidate
+    is pose minus block; the stored agent-only Spearman is that cost ranked against each real cost."""
+    from scipy.stats import spearmanr
+
+    for diagnostic, metric, key in (("plan_real", "plan_real_spearman", "real_cost"),
+                                    ("cem_stage", "cem_stage_spearman_mid", "real_cost_mid")):
+        pose, block = res[f"{diagnostic}.pose"].arrays[key][1], res[f"{diagnostic}.block"].arrays[key][1]
+        agent = pose - block
+        assert (agent >= -1e-9).all()
+        for cost in ("paper", "pose", "block"):
+            stage = res[diagnostic + ("" if cost == "paper" else f".{cost}")]
+            real = stage.arrays[key][1]
+            array = "agent_only_spearman" + ("" if diagnostic == "plan_real" else "_mid")
+            with warnings.catch_warnings():  # a pair whose costs are constant: undefined, NaN in both
+                warnings.simplefilter("ignore")
+                want = [spearmanr(a, r).statistic for a, r in zip(agent, real)]
+            np.testing.assert_allclose(stage.arrays[array][1], want, atol=1e-9)
+            m = stage.metrics[metric + "_agent_only"]
+            assert m.value == pytest.approx(np.nanmean(want)) and m.per_unit.array == array
 
 
 class RandomLatentModel:
@@ -123,3 +151,19 @@ def test_candidates_and_pairs_do_not_depend_on_the_model(tiny_tworoom):
     np.testing.assert_array_equal(a.arrays["real_cost"][1], b.arrays["real_cost"][1])
     np.testing.assert_array_equal(a.arrays["real_cost"][1], oracle.arrays["real_cost"][1])
     assert not np.array_equal(a.arrays["latent_cost"][1], b.arrays["latent_cost"][1])
+
+
+def test_the_noisy_oracle_loses_alignment_with_sigma_and_keeps_its_encoder(tiny_tworoom):
+    """sigma = 0 is the oracle; a prediction error lowers every rank diagnostic (the elite stage first, whose
+    candidates differ least in reality) and leaves the probes, which read the exact encoder, unchanged."""
+    ds = tiny_tworoom
+    which = ["plan_real", "cem_stage", "probes"]
+    res = {s: run_local_spec(which, {**oracle_spec(ds), "sigma": s}, ds, SMALL) for s in (0.0, 8.0)}
+    exact = run_local_spec(which, oracle_spec(ds), ds, SMALL)
+    for name in ("plan_real", "cem_stage"):
+        np.testing.assert_array_equal(res[0.0][name].arrays["spearman"][1], exact[name].arrays["spearman"][1])
+    assert res[0.0]["plan_real"].attrs["model"] == "noisy_oracle(sigma=0)"
+    assert res[8.0]["plan_real"].metrics["plan_real_spearman"].value < 0.99
+    assert res[8.0]["cem_stage"].metrics["cem_stage_spearman_elite"].value < 0.9
+    for m, v in res[0.0]["probes"].metrics.items():
+        assert res[8.0]["probes"].metrics[m].value == v.value, m

@@ -20,8 +20,10 @@ SMALL = DiagnosticsConfig(plan_real_pairs=4, candidates=16, cem_pairs=3, samples
 SPEC_METRICS = {
     "plan_real": {"plan_real_spearman"},
     "cem_stage": {"cem_stage_spearman_random", "cem_stage_spearman_mid", "cem_stage_spearman_elite"},
-    "probes": {"probe_r2_state", "probe_r2_inverse_action", "probe_r2_goal_action", "probe_r2_reward",
-               "probe_r2_value"},
+    # the paper's five, the state probe per group of outputs (TwoRoom: the agent), and the perfect
+    # single-frame encoder's ceiling of each
+    "probes": {f"probe{c}_r2_{p}" for c in ("", "_ceiling") for p in ("state", "inverse_action", "goal_action",
+                                                                       "reward", "value", "state_agent")},
     "cost_range_ratio": {"cost_range_ratio"},
     "disp_action_spearman": {"disp_action_spearman"},
     "elite_geometry": {"elite_rho_mean", "elite_rho_cv", "elite_log_spread", "elite_pearson_log"},

@@ -378,6 +378,27 @@ def test_pose_cost_is_agent_distance_plus_rms_distance_over_the_t():
     np.testing.assert_allclose(batch[10:20], d, rtol=1e-12)
 
 
+def test_block_and_agent_costs_are_the_pose_cost_terms():
+    from dalewm.envs.real_costs import real_cost, real_costs_batch
+
+    env = PushT(resolution=32)
+    rng = np.random.default_rng(5)
+    pts = _t_points()
+    states, goals = _random_states(rng, 30), _random_states(rng, 30)
+    block = real_costs_batch(env, "block", states, goals)
+    agent = real_costs_batch(env, "agent", states, goals)
+    np.testing.assert_allclose(agent, np.hypot(*(states[:, :2] - goals[:, :2]).T), rtol=1e-12)
+    brute_block = [_brute_pose_cost(s, g, pts) - math.hypot(s[0] - g[0], s[1] - g[1]) for s, g in zip(states, goals)]
+    np.testing.assert_allclose(block, brute_block, rtol=1e-4)
+    np.testing.assert_allclose(agent + block, env.pose_cost_batch(states, goals), rtol=1e-12)
+    assert real_cost(env, "block", states[0], goals[0]) == pytest.approx(block[0], rel=1e-12)
+    # the block cost ignores the agent entirely
+    moved = states.copy()
+    moved[:, :2] = rng.uniform(0, 512, (30, 2))
+    np.testing.assert_allclose(real_costs_batch(env, "block", moved, goals), block, rtol=1e-12)
+    assert env.real_costs == ("paper", "pose", "block") and env.reference_costs == ("agent",)
+
+
 def test_pose_cost_is_zero_for_equal_poses_and_ignores_velocity():
     env = PushT(resolution=32)
     rng = np.random.default_rng(4)

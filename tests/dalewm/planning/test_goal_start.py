@@ -148,3 +148,53 @@ def test_plans_with_goal_start_are_bit_identical_whatever_the_batch(dalewm_model
         assert all(np.array_equal(alone.snapshots[k][j], batch[i].snapshots[k][j]) for k in alone.snapshots
                    for j in (0, 1))
     assert np.array_equal(batch[1].snapshots[0][0][0], project_blocks(reqs[1].init_mean, NORMALIZER))
+
+
+def test_the_goal_head_control_plans_exactly_the_heads_projected_block(dalewm_model):
+    """The goal-head control: no search, the plan is the head's block repeated, projected, scored once."""
+    from dalewm.planning.solver_configs import GoalHeadConfig
+    from dalewm.planning.solvers import SolverConfig
+    from pydantic import TypeAdapter
+
+    cfg = TypeAdapter(SolverConfig).validate_python({"kind": "goal_head", "horizon": H, "receding_horizon": 1})
+    assert isinstance(cfg, GoalHeadConfig) and cfg.goal_start and cfg.rounds == 1 and cfg.candidates_per_plan == 1
+    assert GoalHeadConfig().horizon == 1 and GoalHeadConfig().receding_horizon == 1   # the head as a policy
+    with pytest.raises(ValueError, match="cannot be turned off"):
+        GoalHeadConfig(goal_start=False)
+    reqs = requests(3, cfg)
+    head = goal_head(dalewm_model)
+    out = plan_requests(dalewm_model, reqs, requests_per_call=2)
+    for req, res in zip(reqs, out):
+        with torch.no_grad():
+            block = head(torch.cat([dalewm_model.encode(req.start), dalewm_model.encode(req.goal)], dim=-1)).numpy()
+        expected = project_blocks(np.repeat(block[:, None], H, axis=1), NORMALIZER)[0]
+        np.testing.assert_allclose(res.plan, expected, atol=1e-5)   # encoded two requests per call
+        assert res.elites.shape == (1, H, D) and np.array_equal(res.elites[0], res.plan)
+        assert np.isfinite(res.elite_costs).all()
+    # the seeds draw nothing: another seed plans the same
+    again = plan_requests(dalewm_model, requests(3, cfg, seed0=99), requests_per_call=2)
+    assert all(np.array_equal(a.plan, b.plan) for a, b in zip(out, again))
+    with pytest.raises(ValueError, match="goal-action head"):
+        plan_requests(tiny_model("lewm"), reqs[:1], requests_per_call=1)
+
+
+def test_the_goal_head_control_runs_mpc_episodes_asking_the_head_every_block(tiny_tworoom):
+    """In an MPC evaluation the control executes the head's block and asks again after receding_horizon
+    blocks: a 50-step budget is 10 plans of one block."""
+    from dalewm.data.dataset import split_episodes
+    from dalewm.envs import make
+    from dalewm.planning.actions import task_normalizer
+    from dalewm.planning.mpc import evaluation_episodes, run_episodes
+    from dalewm.planning.planner import LocalPlanner
+    from dalewm.planning.solver_configs import GoalHeadConfig
+
+    ds = tiny_tworoom
+    specs = evaluation_episodes(ds, split_episodes(ds.num_episodes, seed=0), eval_seed=0, n=3)
+    task = make("tworoom", resolution=ds.resolution)
+    model = tiny_model("dalewm")
+    norm = ds.norm_stats(split_episodes(ds.num_episodes, seed=0).train)
+    results = run_episodes(task, specs, task_normalizer(task, norm), GoalHeadConfig(), LocalPlanner(model), budget=50)
+    again = run_episodes(task, specs, task_normalizer(task, norm), GoalHeadConfig(), LocalPlanner(model), budget=50)
+    assert results == again   # nothing random: the same episodes play the same
+    for r in results:
+        assert r.plans == (10 if not r.success else -(-r.steps_to_success // 5))
