@@ -22,10 +22,18 @@ class InputError(ValueError):
         return ": ".join(parts + [self.reason])
 
 
+_UNION_MEMBERS = frozenset({"constrained-int", "constrained-float", "constrained-str", "int", "float", "str", "bool",
+                            "none", "list", "dict"})
+
+
 def location(parts, prefix: str = "") -> str:
-    """``train.seeds[0]`` from pydantic's ``("train", "seeds", 0)`` under an optional prefix."""
+    """``train.seeds[0]`` from pydantic's ``("train", "seeds", 0)`` under an optional prefix. The names
+    pydantic gives the members of a plain union (``constrained-int``, ``dict[...]``) are not keys of
+    the file and are left out."""
     out = prefix
     for part in parts:
+        if isinstance(part, str) and not part.replace("-", "_").isidentifier() or part in _UNION_MEMBERS:
+            continue
         if isinstance(part, int):
             out += f"[{part}]"
         else:
@@ -88,6 +96,9 @@ def input_error(where: str, exc, prefix: str = "", model=None) -> InputError:
                 loc = (*loc, name)
     elif err["type"] in ("missing",):
         reason = "required key is missing"
+    elif err["type"] == "union_tag_invalid":   # a tagged union (a solver's kind): name the tag, list the known
+        ctx = err.get("ctx", {})
+        reason = f"unknown kind {ctx.get('tag')!r}; known: {ctx.get('expected_tags')}"
     elif err["type"] == "extra_forbidden":
         reason = "unknown key"
     elif err["type"] == "literal_error":

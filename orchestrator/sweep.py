@@ -520,9 +520,23 @@ def _check_units(sweep: Sweep, where: str) -> None:
 class _DuplicateKeyError(yaml.constructor.ConstructorError):
     """A key given twice in one mapping of a YAML file."""
 
-    def __init__(self, key, line: int, first_line: int, mark):
-        super().__init__(None, None, f"duplicate key {key!r} (first at line {first_line})", mark)
-        self.key, self.line, self.first_line = key, line, first_line
+    def __init__(self, key, at: tuple[int, int], first: tuple[int, int], mark):
+        super().__init__(None, None, f"duplicate key {key!r} (first at {_place(first, at)})", mark)
+        self.key, self.at, self.first = key, at, first
+
+    @property
+    def where(self) -> str:
+        """``line 12`` or, for two keys on one line (a flow mapping), ``line 12, column 30``."""
+        return _place(self.at, self.first)
+
+    @property
+    def first_where(self) -> str:
+        return _place(self.first, self.at)
+
+
+def _place(mark: tuple[int, int], other: tuple[int, int]) -> str:
+    """``line L`` of a (line, column) mark, with its column when ``other`` is on the same line."""
+    return f"line {mark[0]}" + (f", column {mark[1]}" if mark[0] == other[0] else "")
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
@@ -536,12 +550,13 @@ class _UniqueKeyLoader(yaml.SafeLoader):
                 continue
             key = self.construct_object(key_node, deep=True)
             try:
-                line = first.get(key)
+                seen = first.get(key)
             except TypeError:  # an unhashable key: the base constructor says so
                 continue
-            if line is not None:
-                raise _DuplicateKeyError(key, key_node.start_mark.line + 1, line, key_node.start_mark)
-            first[key] = key_node.start_mark.line + 1
+            mark = (key_node.start_mark.line + 1, key_node.start_mark.column + 1)
+            if seen is not None:
+                raise _DuplicateKeyError(key, mark, seen, key_node.start_mark)
+            first[key] = mark
         return super().construct_mapping(node, deep=deep)
 
 
@@ -554,7 +569,7 @@ def load_sweep(path: str | Path, preset_override: str | None = None) -> Sweep:
     try:
         data = yaml.load(p.read_text(), Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
     except _DuplicateKeyError as exc:
-        raise InputError(where, str(exc.key), f"duplicate key at line {exc.line} (first at line {exc.first_line}); "
+        raise InputError(where, str(exc.key), f"duplicate key at {exc.where} (first at {exc.first_where}); "
                                               "give each key once") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)

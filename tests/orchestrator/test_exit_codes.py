@@ -92,6 +92,26 @@ def test_duplicate_keys_in_a_sweep_file_exit_2_naming_file_key_and_line(tmp_path
     assert not (tmp_path / "s").exists()
 
 
+def test_a_duplicate_key_on_one_line_is_placed_by_its_column(tmp_path, capsys):
+    path = tmp_path / "flow.yaml"
+    text = yaml.safe_dump({k: v for k, v in SWEEP.items() if k != "dataset"}, sort_keys=False)
+    path.write_text(text + "dataset: {episodes: 80, episodes: 90}\n")
+    line = len(text.splitlines()) + 1
+    err = _one_line(capsys, ["sweep", str(path), "--store", str(tmp_path / "s"), "--dry-run"])
+    assert f"episodes: duplicate key at line {line}, column 25 (first at line {line}, column 11)" in err, err
+
+
+@pytest.mark.parametrize("change, expect", [
+    ({"dataset": {"episodes": -5}}, "dataset.episodes: input should be greater than 0, got -5"),
+    ({"evaluate": {"solver": {"kind": "cma"}}}, "evaluate.solver: unknown kind 'cma'; known: 'cem', 'icem'"),
+])
+def test_union_errors_name_the_file_key_not_pydantic_internals(tmp_path, capsys, change, expect):
+    path = tmp_path / "u.yaml"
+    path.write_text(yaml.safe_dump({**SWEEP, **change}, sort_keys=False))
+    err = _one_line(capsys, ["sweep", str(path), "--store", str(tmp_path / "s"), "--dry-run"])
+    assert expect in err and "constrained" not in err and "_kind()" not in err, err
+
+
 def test_yaml_merge_keys_may_still_be_overridden():
     from orchestrator.sweep import _UniqueKeyLoader
 
