@@ -74,6 +74,7 @@ def _claim(lock, runs, store, args) -> None:
     (a remote store's working copy is brought up to date first: another writer may have finished meanwhile)."""
     lock.acquire()
     store.refresh()
+    store.records()   # a damaged job record is bad input: one line and exit 2 before Ray starts
     for path, _, graph in runs:
         check_name(graph, store, args.replace, str(path))
 

@@ -216,6 +216,22 @@ def test_a_truncated_zarr_json_exits_2_naming_it(damaged, tmp_path, capsys, dama
     assert not (tmp_path / "r").exists()
 
 
+def test_a_sweep_on_a_store_with_a_damaged_record_exits_2_before_ray_starts(damaged, tmp_path, capsys, monkeypatch):
+    import workers.runtime
+
+    def no_ray(*args, **kwargs):
+        raise AssertionError("Ray was started for a store with a damaged record")
+
+    monkeypatch.setattr(workers.runtime, "init_ray", no_ray)
+    target = _truncate(_job(damaged, "diagnose") / "zarr.json")
+    sweep_file = tmp_path / "synth.yaml"
+    sweep_file.write_text(yaml.safe_dump(SWEEP, sort_keys=False))
+    runs_before = sorted(p.name for p in (damaged / "sweeps").iterdir())
+    err = _one_line(capsys, ["sweep", str(sweep_file), "--store", str(damaged)])
+    assert f"{target}: unreadable store entry (JSONDecodeError" in err, err
+    assert sorted(p.name for p in (damaged / "sweeps").iterdir()) == runs_before   # no run recorded
+
+
 def test_a_corrupt_chunk_or_array_exits_2_naming_it(damaged, tmp_path, capsys):
     job = _job(damaged, "diagnose")
     chunk = next((job / "plan_real" / "spearman" / "c").iterdir())
