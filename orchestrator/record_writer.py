@@ -25,10 +25,11 @@ class RecordWriter:
         self._error: BaseException | None = None
         self.write_s = 0.0      # time spent committing records (for the overhead figures)
 
-    def add(self, record, stages: list) -> None:
-        """Buffer a finished (or failed) job; the thread (or ``flush``) commits it."""
+    def add(self, record, stages: list, on_commit: Callable[[], None] | None = None) -> None:
+        """Buffer a finished (or failed) job; the thread (or ``flush``) commits it, then calls ``on_commit``
+        (what says "done": a job is shown finished only once its record is in the store)."""
         with self._cond:
-            self._buffer.append((record, list(stages)))
+            self._buffer.append((record, list(stages), on_commit))
             self._cond.notify_all()
 
     def pending(self) -> int:
@@ -94,8 +95,10 @@ class RecordWriter:
 
     def _commit_block(self, block) -> None:
         t = time.perf_counter()
-        for record, stages in block:
+        for record, stages, on_commit in block:
             self._commit(record, stages)
+            if on_commit is not None:
+                on_commit()
         self.write_s += time.perf_counter() - t
 
     def _raise_error(self) -> None:

@@ -330,7 +330,9 @@ class Scheduler:
             provenance=provenance(outcome.device if outcome else None, outcome.numerics() if outcome else None),
             outputs=self.store.stored_paths(outcome.outputs) if outcome else {},
         )
-        self.store.writer.add(record, outcome.stages if outcome else [])
+        view = self.view
+        self.store.writer.add(record, outcome.stages if outcome else [],
+                              None if view is None else lambda: view.job_finished(job, state, dt, error))
         with self.lock:
             self.states[job.id] = state
             self.progress.pop(job.id, None)
@@ -338,5 +340,3 @@ class Scheduler:
                 self.errors[job.id] = error
             else:
                 self.outputs[job.id] = outcome.outputs
-        if self.view is not None:
-            self.view.job_finished(job, state, dt, error)

@@ -90,3 +90,19 @@ def test_sweep_records_keep_the_newest_definition_per_name(tmp_path):
     (latest,) = store.sweeps()
     assert latest["name"] == SWEEP["name"] and len(latest["jobs"]) == len(graph.jobs)
     assert latest["runs"][0]["pid"] > 0
+
+
+def test_a_record_is_announced_only_once_it_is_committed(tmp_path):
+    """The scheduler says "done" from ``on_commit``: never before the record is in the store."""
+    store = ResultStore(tmp_path / "s", writable=True)
+    store.create()
+    seen = []
+    store.writer.start(block_wait_s=0.2)
+    try:
+        rec = JobRecord("train-z", "train", "z", {}, [], DONE, now(), now(), 0.0)
+        store.writer.add(rec, [StageResult("train")], lambda: seen.append(store.record("train-z") is not None))
+        assert seen == []           # buffered: nothing said yet
+        store.writer.flush()
+    finally:
+        store.writer.stop()
+    assert seen == [True]           # said once, with the record already committed
