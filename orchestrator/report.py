@@ -246,7 +246,8 @@ class Tables:
         if solver is not None:
             return per_solver.get(solver, {})
         named = [s for s in per_solver if s is not None]
-        chosen = self.primary.get(sweep) if self.primary.get(sweep) in per_solver else (named[0] if named else None)
+        primary = self.primary.get(sweep)   # None: the sweep plans no trained arm (references only)
+        chosen = primary if primary is not None and primary in per_solver else (named[0] if named else None)
         return {**per_solver.get(None, {}), **per_solver.get(chosen, {})}
 
     def cell(self, sweep: str, task: str, metric: str, arm: str, epoch="last",
