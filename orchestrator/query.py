@@ -28,7 +28,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from dalewm.diagnostics.config import SOLVER_DIAGNOSTICS, DiagnosticsConfig
-from dalewm.diagnostics.real_cost import diagnostic_of
+from dalewm.diagnostics.real_cost import REFERENCE_METRICS, diagnostic_of
 from dalewm.errors import InputError
 from orchestrator.stats import (ACROSS_SEEDS, MCNEMAR, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, Comparison,
                                 PairingError, adjust_family, compare_table, seeds_of, split_key, summarize)
@@ -449,8 +449,8 @@ def compare(store: ResultStore, baseline: str, metric: str | None = None,
     rows = []
     arm_of = arm_values(store)
     for (sweep, task, epoch, m), all_arms in sorted(unit_samples(store, metric).items(), key=lambda kv: repr(kv[0])):
-        if sweeps is not None and sweep not in sweeps:
-            continue
+        if sweeps is not None and sweep not in sweeps or m in REFERENCE_METRICS:
+            continue  # a reference cost's statistic (the agent-only ceiling) is no property of an arm to test
         for rc, rc_arms in sorted(by_real_cost(all_arms).items(), key=lambda kv: repr(kv[0])):
             for solver, arms in sorted(by_solver(rc_arms).items(), key=lambda kv: repr(kv[0])):
                 arms = {a: u for a, u in arms.items() if has_training_seed(u)}
@@ -486,8 +486,8 @@ def compare_solvers(store: ResultStore, baseline_solver: str, metric: str | None
     arm_of = arm_values(store)
     order = lambda arm: (0, arm_of[arm].sort_key(), arm) if arm in arm_of else (1, (), arm)  # noqa: E731
     for (sweep, task, epoch, m), all_arms in sorted(unit_samples(store, metric).items(), key=lambda kv: repr(kv[0])):
-        if sweeps is not None and sweep not in sweeps:
-            continue
+        if sweeps is not None and sweep not in sweeps or m in REFERENCE_METRICS:
+            continue  # a reference cost's statistic (the agent-only ceiling) is no property of an arm to test
         for rc, rc_arms in sorted(by_real_cost(all_arms).items(), key=lambda kv: repr(kv[0])):
             per_arm: dict[str, dict[str, dict]] = defaultdict(dict)
             for solver, arms in by_solver(rc_arms).items():

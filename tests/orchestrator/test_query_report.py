@@ -247,6 +247,7 @@ def test_real_cost_is_a_queryable_coordinate_paired_on_and_shown_side_by_side(tm
     lewm = next(line for line in plan_real.splitlines() if line.startswith("| lewm "))
     assert "+0.900 ± 0.000" in lewm
     assert not [r for r in shown_comparisons(store, "synth", "lewm") if r.metric.endswith("_agent_only")]
+    assert not [r for r in compare(store, "lewm") if r.metric.endswith("_agent_only")]   # nor in compare
     assert "plan_real_spearman_agent_only" not in text.split("### Other diagnostics (pusht)")[1].split("###")[0]
     other = text.split("### Other diagnostics (pusht)")[1].split("###")[0]
     assert "margin_p (paper)" in other and "margin_p (pose)" in other and "cost_range_ratio |" in other

@@ -49,17 +49,21 @@ def test_oracle_through_ray_is_bit_identical_to_in_process_for_any_worker_count(
 
 
 def test_pusht_real_costs_through_ray_are_the_in_process_ones(ray_session, tiny_pusht):
-    """Plan-Real, CEM-stage and margin against both PushT real costs, from simulation-worker rollouts."""
+    """Plan-Real, CEM-stage and margin against every PushT real cost, and the agent-only ceiling beside them,
+    from simulation-worker rollouts."""
     spec = {"kind": "oracle", "task": "pusht", "dataset": str(tiny_pusht.path)}
     cfg = DiagnosticsConfig(plan_real_pairs=3, candidates=12, cem_pairs=2, samples=24, iterations=3, elites=4,
                             stage_candidates=8)
     which = ["plan_real", "cem_stage", "margin"]
     local = run_local_spec(which, spec, tiny_pusht, cfg)
     remote = run_diagnostics(spec, tiny_pusht, which, cfg, workers=1)
-    assert list(remote) == ["plan_real", "plan_real.pose", "cem_stage", "cem_stage.pose", "margin", "margin.pose"]
+    assert list(remote) == ["plan_real", "plan_real.pose", "plan_real.block", "cem_stage", "cem_stage.pose",
+                            "cem_stage.block", "margin", "margin.pose", "margin.block"]
     _assert_same(remote, local, exact=True)
     for name, res in remote.items():
-        assert res.attrs["real_cost"] == ("pose" if name.endswith(".pose") else "paper")
+        assert res.attrs["real_cost"] == (name.partition(".")[2] or "paper")
+        if not name.startswith("margin"):   # the simulation workers' world scores the reference cost too
+            assert any(m.endswith("_agent_only") for m in res.metrics)
     # the two real costs rank one population: same latent costs, different real costs
     np.testing.assert_array_equal(remote["plan_real"].arrays["latent_cost"][1],
                                   remote["plan_real.pose"].arrays["latent_cost"][1])
