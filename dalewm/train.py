@@ -126,20 +126,29 @@ def _write_json(path: Path, payload: dict) -> None:
     os.replace(tmp, path)
 
 
+def _run_files(out: Path) -> list[Path]:
+    """The files and folders a training run writes into ``out`` (nothing else there is touched)."""
+    return [p for p in out.glob("*") if p.name in (RESULT_NAME, CONFIG_NAME, CSV_NAME, TENSORBOARD_DIR)
+            or (p.name.startswith("epoch_") and p.suffix == ".ckpt")] if out.is_dir() else []
+
+
+def _remove(paths: list[Path]) -> None:
+    for p in paths:
+        if p.is_dir():
+            shutil.rmtree(p)
+        else:
+            p.unlink(missing_ok=True)
+
+
 def _prepare_out(cfg: TrainConfig) -> Path:
     out = Path(cfg.out)
     if out.exists() and not out.is_dir():
         raise InputError(str(out), "out", "exists and is not a directory")
-    ours = [p for p in out.glob("*") if p.name in (RESULT_NAME, CONFIG_NAME, CSV_NAME, TENSORBOARD_DIR)
-            or (p.name.startswith("epoch_") and p.suffix == ".ckpt")] if out.is_dir() else []
+    ours = _run_files(out)
     if ours and not cfg.overwrite:
         state = "a finished" if (out / RESULT_NAME).exists() else "an interrupted"
         raise InputError(str(out), "out", f"already holds {state} training run (set overwrite to replace it)")
-    for p in ours:
-        if p.is_dir():
-            shutil.rmtree(p)
-        else:
-            p.unlink()
+    _remove(ours)
     out.mkdir(parents=True, exist_ok=True)
     if not os.access(out, os.W_OK):
         raise InputError(str(out), "out", "directory is not writable")
@@ -203,6 +212,10 @@ def fit(cfg: TrainConfig, on_epoch: Callable[[dict], None] | None = None,
         torch.set_num_threads(cfg.threads)
     try:
         return _train(cfg, inputs, out, on_epoch, on_progress)
+    except InputError:
+        # bad input found mid-run (a corrupt chunk met by the loader): no half-made run may block the rerun
+        _remove(_run_files(out))
+        raise
     finally:
         torch.set_num_threads(threads)
 

@@ -79,11 +79,18 @@ def test_a_dataset_with_a_missing_pixel_chunk_is_one_line_and_exit_2(no_ray, dat
 
 def test_training_on_a_garbage_pixel_chunk_is_one_line_and_exit_2(dataset, tmp_path, capsys):
     pixels = zarr.open_group(str(dataset), mode="r")["pixels"]
-    (dataset / "pixels" / pixels.metadata.encode_chunk_key((2, 0, 0, 0))).write_bytes(b"\x28\xb5\x2f\xfd" + bytes(64))
-    assert main(["train", "--dataset", str(dataset), "--variant", "lewm", "--out", str(tmp_path / "run"), "--preset",
-                 "tiny", "--threads", "1", "--epochs", "1", "--max-steps-per-epoch", "1", "--max-val-steps", "1"]) == 2
+    chunk = dataset / "pixels" / pixels.metadata.encode_chunk_key((2, 0, 0, 0))
+    good = chunk.read_bytes()
+    chunk.write_bytes(b"\x28\xb5\x2f\xfd" + bytes(64))
+    argv = ["train", "--dataset", str(dataset), "--variant", "lewm", "--out", str(tmp_path / "run"), "--preset",
+            "tiny", "--threads", "1", "--epochs", "1", "--max-steps-per-epoch", "1", "--max-val-steps", "1"]
+    assert main(argv) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err
     line = err.rsplit("\r", 1)[-1].strip()  # the first batch reads the frames, after the progress bar started
     assert len(line.splitlines()) == 1 and line.startswith("orchestrator train: error: ")
     assert "pixels: a chunk is corrupt" in line, line
+    # nothing of the failed run is left to block the same command once the data is repaired
+    assert not [p.name for p in (tmp_path / "run").glob("*")]
+    chunk.write_bytes(good)
+    assert main(argv) == 0
