@@ -28,9 +28,8 @@ from dalewm.diagnostics.config import DiagnosticsConfig
 from dalewm.diagnostics.outcomes import submit_outcomes
 from dalewm.diagnostics.pairs import PairSet, add_pairs
 from dalewm.diagnostics.pipeline import chunks, in_order
-from dalewm.diagnostics.plan_real import add_reference_spearman
 from dalewm.diagnostics.ranks import distinct_counts, spearman, tie_groups
-from dalewm.diagnostics.real_cost import real_cost_stage
+from dalewm.diagnostics.real_cost import add_reference_spearman, real_cost_stage
 from dalewm.diagnostics.summary import summarize_pairs
 from dalewm.envs.real_costs import PAPER
 from dalewm.planning.icem import ICEMConfig

@@ -26,7 +26,7 @@ from dalewm.diagnostics.outcomes import submit_outcomes
 from dalewm.diagnostics.pairs import PairSet, add_pairs
 from dalewm.diagnostics.pipeline import chunks, in_order
 from dalewm.diagnostics.ranks import distinct_counts, spearman, tie_groups
-from dalewm.diagnostics.real_cost import real_cost_stage, reference_metric
+from dalewm.diagnostics.real_cost import add_reference_spearman, real_cost_stage
 from dalewm.diagnostics.summary import summarize_pairs
 from dalewm.envs.real_costs import PAPER
 from dalewm.planning.projection import project_blocks
@@ -95,14 +95,3 @@ def plan_real_result(pop: ScoredPopulation, cfg: DiagnosticsConfig, real_cost: s
     add_reference_spearman(out, "plan_real_spearman", pop.reference_costs, real, cfg)
     return out
 
-
-def add_reference_spearman(out: StageResult, metric: str, references: dict[str, np.ndarray], real: np.ndarray,
-                           cfg: DiagnosticsConfig, suffix: str = "") -> None:
-    """Beside ``metric``: the same per-pair Spearman with each reference cost (P, n) in the latent cost's
-    place, as array ``<reference>_only_spearman<suffix>`` (pair,) and metric ``reference_metric(metric, reference)``."""
-    for name, cost in references.items():
-        rho = spearman(cost, tie_groups(real, cfg.real_tie_tolerance))
-        summary = summarize_pairs(rho, distinct_counts(real, cfg.real_tie_tolerance), cfg.low_support_below)
-        array = f"{name}_only_spearman{suffix}"
-        out.add_array(array, ("pair",), rho)
-        out.add_metric(reference_metric(metric, name), summary.mean, summary.defined, PerUnit(array))

@@ -20,7 +20,7 @@ that knows only the agent already ranks them well against ``pose``: a model is r
 from __future__ import annotations
 
 from dalewm.envs.real_costs import AGENT, PAPER
-from dalewm.results import StageResult
+from dalewm.results import PerUnit, StageResult
 
 REAL_COST_DIAGNOSTICS: tuple[str, ...] = ("plan_real", "cem_stage", "margin")
 SEPARATOR = "."
@@ -62,3 +62,18 @@ def metric_real_cost(metric: str, real_cost: str | None = None) -> str | None:
     if metric not in REAL_COST_METRICS:
         return None
     return real_cost or PAPER
+
+
+def add_reference_spearman(out: StageResult, metric: str, references: dict, real, cfg, suffix: str = "") -> None:
+    """Beside ``metric``: the same per-pair Spearman with each reference cost (P, n) in the latent cost's
+    place, as array ``<reference>_only_spearman<suffix>`` (pair,) and metric ``reference_metric(metric, reference)``
+    (``real``: the real costs (P, n) ranked against; ``cfg``: the DiagnosticsConfig's tie and support rules)."""
+    from dalewm.diagnostics.ranks import distinct_counts, spearman, tie_groups   # scipy: not for the CLI's imports
+    from dalewm.diagnostics.summary import summarize_pairs
+
+    for name, cost in references.items():
+        rho = spearman(cost, tie_groups(real, cfg.real_tie_tolerance))
+        summary = summarize_pairs(rho, distinct_counts(real, cfg.real_tie_tolerance), cfg.low_support_below)
+        array = f"{name}_only_spearman{suffix}"
+        out.add_array(array, ("pair",), rho)
+        out.add_metric(reference_metric(metric, name), summary.mean, summary.defined, PerUnit(array))
