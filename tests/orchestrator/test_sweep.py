@@ -39,7 +39,7 @@ def refused(data, field_part: str):
 
 
 SHIPPED = ["beta", "variants", "cross_env", "learning_curve", "alpha", "smoke", "tworoom_cpu", "pusht_cpu",
-           "planners_tworoom", "planners_pusht", "calibration_cpu"]
+           "planners_tworoom", "planners_pusht", "calibration_cpu", "tworoom_cpu5"]
 
 
 def test_the_list_of_shipped_sweep_files_is_complete():
