@@ -98,8 +98,7 @@ def shown_comparisons(store: ResultStore, sweep: str, baseline: str) -> list[Com
     primary = sweep_primary_solver(store, sweep)
     analysis = sweep_analysis(store, sweep)
     shown = [r for r in compare(store, baseline) if r.sweep == sweep and r.solver in (None, primary)
-             and not (r.task in SPEARMAN_EXCLUDED and r.metric in SPEARMAN_METRICS)
-             and r.metric not in REFERENCE_METRICS]  # a reference cost's statistic: a ceiling, not a variant's
+             and not (r.task in SPEARMAN_EXCLUDED and r.metric in SPEARMAN_METRICS)]
     last: dict[str, int] = {}
     for r in shown:
         if r.epoch is not None:
@@ -117,7 +116,7 @@ class Tables:
         self.samples = {k: v for k, v in unit_samples(store).items() if sweeps is None or k[0] in sweeps}
         self.arm_of = arm_values(store)
         self.stage_metrics: dict[str, dict[str, None]] = defaultdict(dict)  # stage -> its metrics, in stored order
-        units = _units(store)
+        units = self.unit_records = _units(store)   # read once; the sections below reuse it
         for unit, job, rec in units:
             if job["kind"] != "train" and (sweeps is None or unit.sweep in sweeps):
                 for stage, metrics in rec.get("metrics", {}).items():
@@ -1028,7 +1027,8 @@ def write_report(store: ResultStore, out: str | Path, sweeps: list[str] | None =
                                     "The last row is each probe fitted on a perfect single-frame encoder (the state "
                                     "outputs one frame determines) on the same split: the most one frame allows.",
                                     {m: m.replace("probe_r2_", CEILING_PREFIX + "r2_", 1) for m in tables.probe_metrics()}))
-                    + probe_outputs_section(store, name, tables.last_epoch, tables.order, task_order)
+                    + probe_outputs_section(store, tables.unit_records, name, tables.last_epoch, tables.order,
+                                            task_order)
                     + _metric_grid(tables, name, tables.other_metrics(), "Other diagnostics",
                                    "Every stored diagnostic not in a table above; n counts its units (pairs for a "
                                    "per-pair diagnostic, training seeds for one number per checkpoint); p: "

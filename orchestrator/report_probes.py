@@ -14,7 +14,6 @@ from collections import defaultdict
 import numpy as np
 
 from orchestrator.markdown_table import markdown_table
-from orchestrator.query import _units
 from orchestrator.store import ResultStore
 
 CEILING_ROW = "perfect single-frame encoder (ceiling)"
@@ -24,10 +23,11 @@ def _fmt(v: float) -> str:
     return f"{v:.3f}" if np.isfinite(v) else "-"
 
 
-def probe_output_rows(store: ResultStore, sweep: str, last_epoch: dict) -> dict[str, dict]:
-    """task -> {'names', 'single_frame', 'arms': arm -> [per-output R^2 of each seed], 'ceiling': [...]}."""
+def probe_output_rows(store: ResultStore, units: list, sweep: str, last_epoch: dict) -> dict[str, dict]:
+    """task -> {'names', 'single_frame', 'arms': arm -> [per-output R^2 of each seed], 'ceiling': [...]}, from the
+    (unit, job, record) triples the report already read (``orchestrator.query._units``)."""
     out: dict[str, dict] = {}
-    for unit, job, rec in _units(store):
+    for unit, job, rec in units:
         if unit.sweep != sweep or job["kind"] != "diagnose" or "probes" not in rec.get("stages", []):
             continue
         if unit.arm_value is None or unit.epoch != last_epoch.get((sweep, unit.task)):
@@ -46,11 +46,12 @@ def probe_output_rows(store: ResultStore, sweep: str, last_epoch: dict) -> dict[
     return out
 
 
-def probe_outputs_section(store: ResultStore, sweep: str, last_epoch: dict, arm_order, task_order) -> list[str]:
+def probe_outputs_section(store: ResultStore, units: list, sweep: str, last_epoch: dict, arm_order,
+                          task_order) -> list[str]:
     """One table per task: rows the trained arms (mean over training seeds) and the ceiling, columns the
     outputs."""
     lines = []
-    for task, d in sorted(probe_output_rows(store, sweep, last_epoch).items(), key=lambda kv: task_order(kv[0])):
+    for task, d in sorted(probe_output_rows(store, units, sweep, last_epoch).items(), key=lambda kv: task_order(kv[0])):
         names = [n + ("" if single else "*") for n, single in zip(d["names"], d["single_frame"])]
         rows = []
         for arm in sorted(d["arms"], key=arm_order):

@@ -22,9 +22,7 @@ def goal_head_control(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: G
                       goal_block: torch.Tensor | None = None) -> SolverResult:
     """The goal plan of every request (R, H, block_dim) and its cost; nothing is sampled (seeds unused)."""
     device = torch.device(device)
-    plan = goal_candidate(cfg, goal_block, (len(seeds), cfg.horizon, block_dim), device)
-    if project is not None:
-        plan = project(plan[:, None])[:, 0]
+    plan = goal_candidate(cfg, goal_block, (len(seeds), cfg.horizon, block_dim), device)  # already projected
     costs = cost(plan[:, None])
     iters = check_snapshot_rounds(snapshot_iters, cfg.rounds)
     return SolverResult(plan=plan, elites=plan[:, None].clone(), elite_costs=costs,
