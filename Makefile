@@ -34,6 +34,7 @@ smoke: $(STAMP)
 
 bench: $(STAMP)
 	for b in bench/bench_*.py; do $(PY) $$b || exit 1; done
+	$(PY) bench/render_benchmarks.py   # docs/benchmarks.md from the bench/results/*.json just written
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -6,7 +6,8 @@ The store is the synthetic one of the query and report tests (``tests/orchestrat
 Building it takes a few minutes; ``--store DIR`` keeps it for the next run. Best of ``--repeats`` per command,
 in CPU seconds of the child (user + system), which other load on the machine moves less than wall time.
 
-    python bench/bench_cli_latency.py --store runs/cli_store
+Run: ``python bench/bench_cli_latency.py --store runs/cli_store``; it writes ``bench/results/bench_cli_latency.json``
+(each command's CPU seconds and the store's job count).
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+from results_file import add_results_argument, write_results  # noqa: E402
 
 
 def build(store: Path, epochs: int) -> None:
@@ -47,6 +50,7 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--epochs", type=int, default=20, help="checkpoints per training of a store built here "
                                                             "(20: 989 jobs)")
+    add_results_argument(ap)
     args = ap.parse_args()
     store = Path(args.store) if args.store else Path(os.environ.get("TMPDIR", "/tmp")) / "bench_cli_store"
     if not (store / "zarr.json").exists():
@@ -54,20 +58,24 @@ def main() -> int:
         build(store, args.epochs)
         print(f"built {store} in {time.perf_counter() - t:.0f} s", flush=True)
     cli = [sys.executable, "-m", "orchestrator.cli"]
-    commands = [("python -c pass (baseline)", [sys.executable, "-c", "pass"]),
-                ("orchestrator --help", [*cli, "--help"]),
-                ("orchestrator status", [*cli, "status", "--store", str(store)]),
-                ("orchestrator query --metric online_success", [*cli, "query", "--store", str(store), "--metric",
-                                                                "online_success"]),
-                ("orchestrator compare --metric online_success", [*cli, "compare", "--store", str(store),
-                                                                  "--baseline", "lewm", "--metric", "online_success"])]
+    # (figure name, label, command)
+    commands = [("python_pass", "python -c pass (baseline)", [sys.executable, "-c", "pass"]),
+                ("help", "orchestrator --help", [*cli, "--help"]),
+                ("status", "orchestrator status", [*cli, "status", "--store", str(store)]),
+                ("query", "orchestrator query --metric online_success", [*cli, "query", "--store", str(store),
+                                                                         "--metric", "online_success"]),
+                ("compare", "orchestrator compare --metric online_success",
+                 [*cli, "compare", "--store", str(store), "--baseline", "lewm", "--metric", "online_success"])]
     jobs = sum(1 for _ in (store / "jobs").iterdir())
     print(f"{jobs} jobs in the store; best of {args.repeats} per command")
     print(f"{'command':48s} {'CPU s':>7s} {'wall s':>7s}")
-    for label, argv in commands:
+    figures = {"store_jobs": jobs}
+    for key, label, argv in commands:
         runs = [cpu_seconds(argv) for _ in range(args.repeats)]
         cpu, wall = min(runs)
+        figures[f"{key}_cpu_s"] = cpu
         print(f"{label:48s} {cpu:7.2f} {wall:7.2f}", flush=True)
+    write_results("bench_cli_latency", figures, path=args.results)
     return 0
 
 

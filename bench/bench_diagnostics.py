@@ -18,7 +18,8 @@ small-preset dalewm checkpoint trained for ``--train-steps`` steps (weights do n
 a few steps make the action conditioning non-zero so that costs vary).
 
 Run: ``python bench/bench_diagnostics.py`` (paper sizes: 30 x 64 plan_real, 15-pair CEM 300 x 30;
-long on 2 cores), or e.g. ``--cem-pairs 3 --samples 100 --iterations 10`` for a quick look.
+long on 2 cores; it writes ``bench/results/bench_diagnostics.json``), or e.g. ``--cem-pairs 3 --samples 100
+--iterations 10 --results /tmp/diag.json`` for a quick look.
 """
 
 from __future__ import annotations
@@ -29,6 +30,9 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_file import add_results_argument, write_results  # noqa: E402
 
 
 def parse_args(argv=None):
@@ -48,6 +52,7 @@ def parse_args(argv=None):
                         "next to the simulation workers on 2 cores)")
     p.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="simulation worker counts to time")
     p.add_argument("--skip-ray", action="store_true")
+    add_results_argument(p)
     return p.parse_args(argv)
 
 
@@ -103,6 +108,8 @@ class Timed:
 
     def __getattr__(self, name):
         method = getattr(self._inner, name)
+        if not callable(method):  # a plain attribute (RealWorld.real_costs: the cost names), not a call
+            return method
 
         def timed(*args, **kwargs):
             t0 = time.perf_counter()
@@ -169,6 +176,28 @@ def report(runs: list[dict], base: dict) -> None:
               f"{other:8.1f}  {shares}")
 
 
+def page_figures(all_runs: dict[str, list[dict]]) -> dict:
+    """The figures docs/benchmarks.md shows: every run's wall time, the in-process shares, and for cem_stage
+    Ray's share of each Ray run (as ``report`` prints it) and the model server's CEM time in the first Ray
+    run next to the in-process model time."""
+    f = {}
+    for name, runs in all_runs.items():
+        base, ray_runs, again = runs[0], runs[1:-1], runs[-1]
+        f[f"{name}_inprocess_s"] = base["wall"]
+        for r in ray_runs:
+            f[f"{name}_ray_{r['workers']}_s"] = r["wall"]
+        f[f"{name}_inprocess_again_s"] = again["wall"]
+        f[f"{name}_inprocess_model_share"] = base["clock"].seconds.get("model", 0.0) / base["wall"]
+    plan, cem = all_runs["plan_real"][0], all_runs["cem_stage"]
+    f["plan_real_inprocess_sim_share"] = plan["clock"].seconds.get("simulation", 0.0) / plan["wall"]
+    f["cem_stage_inprocess_model_s"] = cem[0]["clock"].seconds.get("model", 0.0)
+    for r in cem[1:-1]:
+        f[f"cem_stage_ray_{r['workers']}_share"] = (r["wall"] - cem[0]["wall"]) / r["wall"]
+    if len(cem) > 2:
+        f[f"cem_stage_ray_{cem[1]['workers']}_server_cem_s"] = cem[1]["server_plan_s"]
+    return f
+
+
 def main(args) -> int:
     torch.set_num_threads(args.threads)
     with tempfile.TemporaryDirectory(prefix="bench_diag_") as tmp:
@@ -217,6 +246,7 @@ def run_bench(args, tmp: Path) -> int:
                         run = one_run(f"{name} Ray, {k} sim worker(s)", [name], ServerModel(server, "model"),
                                       SimWorkersWorld(workers, ds.task, task), subject, cfg)
                         run["server_plan_s"] = ray.get(server.stats.remote())["compute_s"] - busy
+                        run["workers"] = k
                         np.testing.assert_allclose(real_costs(run["result"]), real_costs(runs[0]["result"]),
                                                    rtol=1e-6)
                         runs.append(run)
@@ -238,6 +268,7 @@ def run_bench(args, tmp: Path) -> int:
     for runs in all_runs.values():
         report(runs, runs[0])
     task.close()
+    write_results("bench_diagnostics", page_figures(all_runs), path=args.results)
     return 0
 
 

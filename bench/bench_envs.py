@@ -11,9 +11,13 @@ Each figure is printed next to an in-process baseline and their ratio:
 * TwoRoom: ``step_batch`` on one row (numpy) against ``step`` (Python floats), and ``step_batch`` on
   300 rows (the oracle planner's batch) in states per second.
 
-Run: ``python bench/bench_envs.py`` (about a minute). Threads are pinned to 1 before numpy loads;
-rates are per CPU second of this process (``time.process_time``), so other load on a shared machine
-does not distort them much.
+The PushT expert is timed over ``--expert-episodes`` episodes (default 100, as
+``python -m dalewm.data.experts.pusht`` measures its success), each until its ``done`` or the task's
+episode limit, as collection runs it: the cost estimate reads its steps and CPU seconds per episode.
+
+Run: ``python bench/bench_envs.py`` (about five minutes, four of them the expert's episodes); it writes
+``bench/results/bench_envs.json``. Threads are pinned to 1 before numpy loads; rates are per CPU second
+of this process (``time.process_time``), so other load on a shared machine does not distort them much.
 """
 
 from __future__ import annotations
@@ -25,7 +29,9 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUME
 
 import argparse
 import math
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pymunk
@@ -35,6 +41,9 @@ from dalewm.envs import pusht as P
 from dalewm.envs import render as rz
 from dalewm.envs.pusht import PushT
 from dalewm.envs.tworoom import TwoRoom
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_file import add_results_argument, write_results  # noqa: E402
 
 try:  # SPEC: torch threads 1 as well, where torch is present
     import torch
@@ -133,8 +142,9 @@ def _flatten(episodes) -> tuple[list[np.ndarray | None], np.ndarray]:
     return starts, np.concatenate(acts)
 
 
-def bench_pusht(n: int) -> None:
+def bench_pusht(n: int) -> dict:
     print("PushT (per CPU second; baseline = gym-pusht-style persistent pymunk space)")
+    figures = {}
     expert_eps = pusht_actions("expert", n)
     for kind, episodes in (("expert", expert_eps), ("random", pusht_actions("random", n))):
         starts, acts = _flatten(episodes)
@@ -148,6 +158,10 @@ def bench_pusht(n: int) -> None:
         r_ours = rate(lambda i: run(i, ours), len(acts))
         r_base = rate(lambda i: run(i, base), len(acts))
         moved = _contact_fraction(episodes)
+        figures[f"pusht_physics_steps_per_s_{kind}"] = r_ours
+        figures[f"pusht_physics_steps_per_s_{kind}_baseline"] = r_base
+        if kind == "expert":
+            figures["pusht_expert_contact_fraction"] = moved
         print(f"  physics steps/s, {kind} actions ({moved:4.0%} of steps move the block): "
               f"{r_ours:8.0f}  baseline {r_base:6.0f}  ratio {r_ours / r_base:5.1f}x")
     starts, acts = _flatten(expert_eps)
@@ -173,12 +187,15 @@ def bench_pusht(n: int) -> None:
             render_supersampled(env.step(acts[i]), res)
 
         r_ours, r_base = rate(run_ours, k), rate(run_base, k)
+        figures[f"pusht_step_render_per_s_{res}"] = r_ours
+        figures[f"pusht_step_render_per_s_{res}_baseline"] = r_base
         print(f"  step+render/s {res:3d} px: {r_ours:8.0f}  baseline (gym-style step, 512 px + downscale) "
               f"{r_base:5.0f}  ratio {r_ours / r_base:5.1f}x")
         r_render = rate(lambda i, env=env: env.render_state(traj[i]), k)
         r_super = rate(lambda i, res=res: render_supersampled(traj[i], res), k)
         print(f"  render/s      {res:3d} px: {r_render:8.0f}  baseline (512 px + downscale) {r_super:5.0f}  "
               f"ratio {r_render / r_super:5.1f}x")
+    return figures
 
 
 def _contact_fraction(episodes) -> float:
@@ -195,7 +212,7 @@ def _contact_fraction(episodes) -> float:
     return moved / total
 
 
-def bench_tworoom(n: int) -> None:
+def bench_tworoom(n: int) -> dict:
     print("TwoRoom (per CPU second; baseline = numpy step_batch on one row)")
     env = TwoRoom(resolution=64)
     rng = np.random.default_rng(0)
@@ -209,6 +226,7 @@ def bench_tworoom(n: int) -> None:
         state = env.step_batch(state, acts[i][None])
 
     r_one = rate(batch_one, n)
+    figures = {"tworoom_steps_per_s": r_step, "tworoom_steps_per_s_baseline": r_one}
     print(f"  physics steps/s: {r_step:9.0f}  baseline {r_one:7.0f}  ratio {r_step / r_one:5.1f}x")
     states = np.stack([env.reset(s) for s in range(300)])
     batch_acts = rng.uniform(-1.0, 1.0, size=(50, 300, 2))
@@ -219,6 +237,7 @@ def bench_tworoom(n: int) -> None:
         cur = env.step_batch(cur, batch_acts[i % 50])
 
     r_batch = rate(batch, 500)
+    figures["tworoom_step_batch_states_per_s"] = r_batch * 300
     print(f"  step_batch, 300 rows: {r_batch * 300:9.0f} states/s ({r_batch * 300 / r_step:4.0f}x single steps)")
     for res in (64, 224):
         e = TwoRoom(resolution=res)
@@ -233,13 +252,17 @@ def bench_tworoom(n: int) -> None:
             s = e.step(acts[i])
             Image.fromarray(big.render_state(s)).resize((res, res), Image.BOX)
 
-        k = max(n // 4, 100)
+        k = min(n, max(n // 4, 100))
         r_ours, r_base = rate(run_ours, k), rate(run_base, k)
+        figures[f"tworoom_step_render_per_s_{res}"] = r_ours
+        figures[f"tworoom_step_render_per_s_{res}_baseline"] = r_base
         print(f"  step+render/s {res:3d} px: {r_ours:9.0f}  baseline (896 px + downscale) {r_base:6.0f}  "
               f"ratio {r_ours / r_base:5.1f}x")
+    return figures
 
 
-def bench_expert(episodes: int) -> None:
+def bench_expert(episodes: int) -> dict:
+    from dalewm.data.experts import episode_limit
     from dalewm.data.experts.pusht import PushTExpert
 
     env = PushT(resolution=32)
@@ -249,7 +272,7 @@ def bench_expert(episodes: int) -> None:
     for ep in range(episodes):
         s = env.reset(ep)
         expert.reset(env, ep)
-        for _ in range(300):
+        for _ in range(episode_limit("pusht")):
             s = env.step(expert.act(env, s))
             steps += 1
             if expert.done(env, s):
@@ -258,17 +281,19 @@ def bench_expert(episodes: int) -> None:
     dt = time.process_time() - t
     print(f"PushT expert (noise {expert.noise}, until done): {1e3 * dt / steps:.1f} CPU ms per step, "
           f"{dt / episodes:.2f} s per episode of {steps / episodes:.0f} steps; {wins}/{episodes} at the goal pose")
+    return {"pusht_expert_steps_per_episode": steps / episodes, "pusht_expert_s_per_episode": dt / episodes,
+            "pusht_expert_successes": wins, "pusht_expert_episodes": episodes}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=2000, help="steps per physics measurement")
-    parser.add_argument("--expert-episodes", type=int, default=10)
+    parser.add_argument("--expert-episodes", type=int, default=100)
+    add_results_argument(parser)
     a = parser.parse_args()
     rz.raster_for(512, P.WORLD_SIZE)
-    bench_pusht(a.steps)
-    bench_tworoom(a.steps)
-    bench_expert(a.expert_episodes)
+    figures = {**bench_pusht(a.steps), **bench_tworoom(a.steps), **bench_expert(a.expert_episodes)}
+    write_results("bench_envs", figures, path=a.results)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,8 @@ the oracle (``--model oracle``). CEM defaults to 300 samples x 3 iterations (``-
 keep the run to minutes on 2 cores: batching is about how requests reach the model, not about
 how long each plan iterates. A TwoRoom dataset is collected into a temporary directory first.
 
-Run: ``python bench/bench_model_server.py [--preset tiny|small] [--model oracle]``.
+Run: ``python bench/bench_model_server.py [--preset tiny|small] [--model oracle]``; it writes
+``bench/results/bench_model_server.json``.
 """
 
 from __future__ import annotations
@@ -24,11 +25,15 @@ import argparse
 import os
 import sys
 import tempfile
+from pathlib import Path
 
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_file import add_results_argument, write_results  # noqa: E402
 
 
 def parse_args(argv=None):
@@ -40,6 +45,7 @@ def parse_args(argv=None):
     p.add_argument("--samples", type=int, default=300)
     p.add_argument("--iterations", type=int, default=3)
     p.add_argument("--dataset-episodes", type=int, default=60)
+    add_results_argument(p)
     return p.parse_args(argv)
 
 
@@ -93,7 +99,7 @@ def run(args, spec, path, label: str, max_batch: int, requests_per_call):
           f"{report['wall_s']:.1f} s with worker start), mean batch {s['mean_batch_size']:5.1f} "
           f"{s['batch_size_histogram']}, latency p50 {s['latency_p50_s']:.2f} s, compute {s['compute_s']:.1f} s",
           flush=True)
-    return result, rate
+    return result, rate, s["mean_batch_size"]
 
 
 def main(args) -> int:
@@ -109,15 +115,19 @@ def main(args) -> int:
             name = "oracle" if args.model == "oracle" else f"random-weight {args.preset} LeWM"
             print(f"{args.episodes} TwoRoom episodes on {args.workers} simulation workers, model {name}, "
                   f"CEM {args.samples} x {args.iterations}, {os.cpu_count()} CPU cores")
-            batched, rate_b = run(args, spec, ds.path, "batched, 1 request per model call", 64, 1)
-            fused, rate_f = run(args, spec, ds.path, "batched, 1 model call per batch", 64, None)
-            single, rate_s = run(args, spec, ds.path, "one request at a time", 1, 1)
+            batched, rate_b, batch_b = run(args, spec, ds.path, "batched, 1 request per model call", 64, 1)
+            fused, rate_f, batch_f = run(args, spec, ds.path, "batched, 1 model call per batch", 64, None)
+            single, rate_s, batch_s = run(args, spec, ds.path, "one request at a time", 1, 1)
         finally:
             shutdown_ray()
     same = all(np.array_equal(batched.arrays[k][1], single.arrays[k][1]) for k in batched.arrays)
     close = all(np.array_equal(batched.arrays[k][1], fused.arrays[k][1]) for k in batched.arrays)
     print(f"plans/s against one request at a time: batched {rate_b / rate_s:.2f}x, batched in one call "
           f"{rate_f / rate_s:.2f}x; episode results identical to one at a time: {same} (one-call layout: {close})")
+    write_results("bench_model_server", {
+        "plans_per_s_batched": rate_b, "plans_per_s_one_call": rate_f, "plans_per_s_single": rate_s,
+        "mean_batch_batched": batch_b, "mean_batch_one_call": batch_f, "mean_batch_single": batch_s,
+    }, path=args.results)
     return 0 if same else 1
 
 

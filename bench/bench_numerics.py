@@ -11,7 +11,13 @@ child runs on one thread and measures, per CPU second of its own process:
   optimiser, schedule and clipping as ``dalewm.train.fit``) on a collected TwoRoom dataset, with the
   step's FLOPs counted by ``torch.utils.flop_counter.FlopCounterMode`` (forward and backward);
 - planning: candidates per CPU-second of one CEM request (``plan_requests``, 300 samples, 1 iteration)
-  per planner preset, with FLOPs per candidate counted on the rollout.
+  per planner preset, with FLOPs per candidate counted on the rollout;
+- the probe's own measurement (``numerics.probe_child``: a 1024^3 sgemm's rate and its error against
+  float64), what ``orchestrator numerics --probe`` decides the path by.
+
+Run: ``python bench/bench_numerics.py``; it writes ``bench/results/bench_numerics_<isa>.json`` (``avx512`` or
+``avx2``: one file per kind of machine, since which path pays depends on the vector extension), a ``--profile``
+run ``bench/results/bench_numerics_profile_<isa>.json``:
 
     python bench/bench_numerics.py                                 # small training, small + paper CEM
     python bench/bench_numerics.py --train-preset tiny --plan-presets tiny --steps 3 --repeats 1
@@ -27,12 +33,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))
+from results_file import add_results_argument, cpu_isa, write_results  # noqa: E402
+
 PATHS = {"default": "0", "fast": "1"}
 
 
@@ -47,6 +57,7 @@ def parse_args(argv=None):
     p.add_argument("--json", default=None, help="write the figures to this file")
     p.add_argument("--profile", action="store_true",
                    help="also profile 3 training steps per path (torch.profiler self CPU time by op family)")
+    add_results_argument(p)
     p.add_argument("--child", default=None, help=argparse.SUPPRESS)   # dataset path: run one measurement
     return p.parse_args(argv)
 
@@ -74,7 +85,8 @@ def child(args) -> dict:
 
     torch.set_num_threads(1)
     peak = matmul_rate(torch.device("cpu"))[1]
-    out = {"path": numerics.path(), "peak_gflops": peak / 1e9, "threads": torch.get_num_threads()}
+    out = {"path": numerics.path(), "peak_gflops": peak / 1e9, "threads": torch.get_num_threads(),
+           "probe": numerics.probe_child()}
 
     # training: the step's FLOPs once, then its clips per CPU-second
     cfg = TrainConfig(dataset=args.child, out="unused", preset=args.train_preset, variant="dalewm")
@@ -218,13 +230,57 @@ def main(args) -> int:
             for name in runs["default"][0]["attention_ms"]) + " (default / fast)")
     if args.json:
         Path(args.json).write_text(json.dumps({"runs": runs, "best": best}, indent=1))
+    if args.profile:
+        write_results(f"bench_numerics_profile_{cpu_isa()}", profile_figures(runs), path=args.results)
+    else:
+        write_results(f"bench_numerics_{cpu_isa()}", table_figures(runs, best), path=args.results)
     return 0
+
+
+def _key(label: str) -> str:
+    """A figure name from a row's label: ``"SIGReg cos/sin"`` -> ``sigreg_cos_sin``."""
+    return re.sub(r"[^a-z0-9]+", "_", label.lower()).strip("_")
+
+
+def table_figures(runs: dict[str, list[dict]], best: dict[str, dict]) -> dict[str, float]:
+    """The table's figures: each path's best run, the range of the sgemm rate (its high end the best) and of
+    its per-run fast / default ratio over the repeats, each workload's share of the fast peak, and the probe's
+    sgemm of each path."""
+    d, f = best["default"], best["fast"]
+    peak, train = f["peak_gflops"], d["train"]["preset"]
+    out = {f"train_{train}_gflop_per_step": f["train"]["gflop_per_step"]}
+    for name, r in best.items():
+        rates = [run["peak_gflops"] for run in runs[name]]
+        out[f"sgemm_gflops_{name}_low"], out[f"sgemm_gflops_{name}_high"] = min(rates), max(rates)
+        out[f"train_{train}_clips_per_cpu_s_{name}"] = r["train"]["clips_per_cpu_s"]
+        out.update({f"cem_{p}_candidates_per_cpu_s_{name}": plan["candidates_per_cpu_s"]
+                    for p, plan in r["plan"].items()})
+        out[f"probe_sgemm_gflops_{name}"], out[f"probe_error_{name}"] = r["probe"]["gflops"], r["probe"]["error"]
+    ratios = [fr["peak_gflops"] / dr["peak_gflops"] for dr, fr in zip(runs["default"], runs["fast"])]
+    out["sgemm_fast_over_default_low"], out["sgemm_fast_over_default_high"] = min(ratios), max(ratios)
+    out[f"train_{train}_of_fast_peak"] = f["train"]["gflops"] / peak
+    out.update({f"cem_{p}_of_fast_peak": plan["gflops"] / peak for p, plan in f["plan"].items()})
+    return out
+
+
+def profile_figures(runs: dict[str, list[dict]]) -> dict[str, float]:
+    """``--profile``'s figures, per path: the first run's share of a training step per op family (what the
+    table prints), and the range of each attention's CPU ms over the repeats."""
+    out = {}
+    for name, rs in runs.items():
+        out.update({f"share_{_key(family)}_{name}": share for family, share in rs[0]["profile"].items()})
+        for backend in rs[0]["attention_ms"]:
+            ms = [r["attention_ms"][backend] for r in rs]
+            out[f"attention_ms_{_key(backend)}_{name}_low"] = min(ms)
+            out[f"attention_ms_{_key(backend)}_{name}_high"] = max(ms)
+    return out
 
 
 def _best(rs: list[dict]) -> dict:
     """The best (fastest) of each figure over the repeats of one path."""
     out = dict(rs[0])
     out["peak_gflops"] = max(r["peak_gflops"] for r in rs)
+    out["probe"] = max((r["probe"] for r in rs), key=lambda t: t["gflops"])
     out["train"] = max((r["train"] for r in rs), key=lambda t: t["clips_per_cpu_s"])
     out["plan"] = {p: max((r["plan"][p] for r in rs), key=lambda t: t["candidates_per_cpu_s"]) for p in rs[0]["plan"]}
     return out

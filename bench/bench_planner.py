@@ -20,8 +20,10 @@ OpenMP threads wait passively by default (``--omp-wait``): with the default spin
 threads on a machine with other load ran 5-20x slower here (see the model server's docstring).
 
 Run: ``python bench/bench_planner.py`` (paper and small presets, R = 1 and 50; several minutes on
-2 cores), or e.g. ``--presets small --requests 1 10`` for a quick look. ``--device cuda`` runs the
-same on a GPU (the matmul reference is then a CUDA matmul).
+2 cores), or e.g. ``--presets small --requests 1 10`` for a quick look; it writes
+``bench/results/bench_planner.json``, one figure per table cell named ``{preset}_{rollout}_{layout}_...``
+(rollout ``window`` for the baseline, ``model``; layout ``r1``, ``r{R}_per_call``, ``r{R}_one_call``).
+``--device cuda`` runs the same on a GPU (the matmul reference is then a CUDA matmul).
 """
 
 from __future__ import annotations
@@ -31,6 +33,10 @@ import copy
 import os
 import sys
 import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_file import add_results_argument, write_results  # noqa: E402
 
 
 def _set_threads(n: int, wait_policy: str) -> None:
@@ -49,6 +55,7 @@ def parse_args(argv=None):
     p.add_argument("--device", default="cpu")
     p.add_argument("--omp-wait", choices=["passive", "active"], default="passive",
                    help="OpenMP wait policy (default passive: spinning threads collapse on a shared machine)")
+    add_results_argument(p)
     return p.parse_args(argv)
 
 
@@ -139,11 +146,13 @@ def main(args) -> int:
           f"{os.environ.get('OMP_WAIT_POLICY')}), CEM {cfg.samples} samples x {cfg.iterations} iteration(s), "
           f"horizon {cfg.horizon}; each run is bracketed by a float32 2048^3 matmul reference; matmul path "
           f"{dalewm.numerics.path()} (bench/bench_numerics.py times both paths in one run)")
-    rows = []
+    rows, references, figures = [], [], {}
     for preset in args.presets:
         fast = build_model(preset, device)
         reference = with_reference_rollout(fast)
         fpc = {"reference": flops_per_candidate(reference, cfg.horizon), "model": flops_per_candidate(fast, cfg.horizon)}
+        figures[f"{preset}_window_gflop_per_candidate"] = fpc["reference"] / 1e9
+        figures[f"{preset}_model_gflop_per_candidate"] = fpc["model"] / 1e9
         print(f"\n{preset}: {fpc['model'] / 1e9:.4f} GFLOP per candidate (rollout of {cfg.horizon} blocks; "
               f"{fpc['reference'] / 1e9:.4f} with the whole window re-run at every step)")
         warm_up = make_requests(1, fast.resolution, CEMConfig(samples=32, iterations=1, elites=4))
@@ -157,6 +166,7 @@ def main(args) -> int:
                 before = matmul_rate(device)
                 wall, cpu = time_plan(model, reqs, per_call)
                 after = matmul_rate(device)
+                references += [before[0], after[0]]
                 ref_wall, ref_cpu = (before[0] + after[0]) / 2, (before[1] + after[1]) / 2
                 cands = r * cfg.samples * cfg.iterations
                 f = fpc[rollout]
@@ -175,7 +185,16 @@ def main(args) -> int:
         layout = "per-req" if per_call == 1 else "one call"
         print(f"{preset:>6} {rollout:>9} {r:>4} {layout:>10} {cps:9.1f} {cps / base.get(preset, cps):10.2f} "
               f"{fw:17.0%} {fc:8.0%}")
+        key = "_".join([preset, "window" if rollout == "reference" else "model",
+                        "r1" if r == 1 else f"r{r}_{'per_call' if per_call == 1 else 'one_call'}"])
+        figures.update({f"{key}_candidates_per_s": cps, f"{key}_x_baseline": cps / base.get(preset, cps),
+                        f"{key}_matmul_share_wall": fw, f"{key}_matmul_share_cpu": fc})
+        if key.endswith("_model_r1"):   # a plan of the paper's CEM budget, one request
+            figures[f"{preset}_cem_300x30_plan_s"] = 300 * 30 / cps
     print("x baseline: candidates/s over the reference rollout planning one request at a time")
+    figures["matmul_reference_gflop_per_s_min"] = min(references) / 1e9
+    figures["matmul_reference_gflop_per_s_max"] = max(references) / 1e9
+    write_results("bench_planner", figures, path=args.results)
     return 0
 
 

@@ -37,8 +37,9 @@ on. Compiling is not free: inductor generates and builds C++ kernels on first ca
 again for every new batch shape.
 
 Run: ``python bench/bench_rollout_profile.py`` (paper preset, a few minutes on 2 cores, most of it
-bf16 and the compile), ``--quick`` for a smoke run; ``--preset tiny --compile-backend aot_eager``
-traces with dynamo without building kernels (the test does).
+bf16 and the compile); it writes ``bench/results/bench_rollout_profile.json``. ``--quick`` for a smoke
+run (with ``--results`` elsewhere); ``--preset tiny --compile-backend aot_eager`` traces with dynamo
+without building kernels (the test does).
 """
 
 from __future__ import annotations
@@ -55,6 +56,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench_planner's helpers
+
+from results_file import add_results_argument, write_results  # noqa: E402
 
 
 def parse_args(argv=None):
@@ -73,6 +76,7 @@ def parse_args(argv=None):
     p.add_argument("--no-bf16", action="store_true", help="skip the bf16 autocast variant")
     p.add_argument("--quick", action="store_true", help="smoke run: 64 samples, 2 rounds, 1 request of 2 iterations")
     p.add_argument("--json", default=None, help="also write every figure to this JSON file")
+    add_results_argument(p)
     args = p.parse_args(argv)
     if args.quick:
         args.samples, args.reps, args.profile_reps = min(args.samples, 64), 2, 1
@@ -358,11 +362,52 @@ def agreement(lwm, variants: dict, args) -> dict:
 
 # -- report ------------------------------------------------------------------------------------------------
 
+PHASE_KEYS = {"action encoder + modulations": "action_encoder", "new token vs cached keys": "cached_steps",
+              "window re-run": "window_rerun", "output projector": "output_projector"}
+
+
+def page_figures(profiles: dict, timing: dict, agree: dict, extra: dict, ref_cpu: float, bf16_mm) -> dict:
+    """The figures docs/benchmarks.md shows (shares as fractions); the agreement of float32 eager with
+    itself is exact by construction, so only the other variants' is recorded."""
+    f = {}
+    for k, prof in profiles.items():
+        for c in CATEGORIES:
+            key = c.lower().replace(" + ", "_").replace(" ", "_")
+            f[f"share_{key}_{k}"] = prof["categories_ms"].get(c, 0.0) / prof["ms_per_rollout"]
+    base = profiles[BASE]
+    for phase, ms in base["phases_ms"].items():
+        key = next((v for p, v in PHASE_KEYS.items() if phase.endswith(p)), None)
+        if key:
+            f[f"phase_share_{key}"] = ms / base["ms_per_rollout"]
+        if key == "window_rerun":
+            f["window_rerun_matmul_share"] = base["phase_categories_ms"][phase].get("matmul", 0.0) / ms
+    for k, t in timing.items():
+        f[f"cand_per_s_{k}"] = t["cand_per_s_cpu"]
+        f[f"matmul_share_{k}"] = t["matmul_share_cpu"]
+        if k == BASE:
+            continue
+        a = agree[k]
+        f.update({f"x_eager_{k}": t["x_eager"], f"x_eager_lowest_{k}": min(t["x_eager_rounds"]),
+                  f"x_eager_highest_{k}": max(t["x_eager_rounds"]), f"max_abs_cost_diff_{k}": a["max_abs_cost_diff"],
+                  f"max_cost_diff_over_std_{k}": a["max_cost_diff_over_spread"],
+                  f"spearman_lowest_{k}": min(a["spearman"]), f"argmin_same_{k}": a["argmin_same"],
+                  f"elites_same_set_{k}": a["elites_same_set"], f"plan_identical_{k}": a["plan_identical"],
+                  f"max_abs_plan_diff_{k}": a["max_abs_plan_diff"]})
+    f["matmul_ref_gflops_cpu"] = ref_cpu / 1e9
+    if bf16_mm:
+        f["bf16_matmul_gflops_cpu"] = bf16_mm[1] / 1e9
+        f["bf16_x_slower"] = 1 / timing["bf16"]["x_eager"]
+    for k, seconds in extra["compile_s"].items():
+        f[f"{k}_first_call_s"] = seconds
+    return f
+
+
 def _pct(x: float) -> str:
     return f"{100 * x:5.1f}%"
 
 
 def main(args) -> int:
+    start = time.perf_counter()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     lwm = build_model(args.preset, torch.device("cpu"))
@@ -495,6 +540,9 @@ def main(args) -> int:
                         "failed": {k: reason for k, (_, reason) in extra["failed"].items()}},
             "variants": {k: desc for k, (_, _, desc) in variants.items()}, "summary": summary,
         }, indent=1))
+    figures = page_figures(profiles, timing, agree, extra, ref_cpu, bf16_mm)
+    figures["run_minutes"] = (time.perf_counter() - start) / 60
+    write_results("bench_rollout_profile", figures, path=args.results)
     return 0
 
 

@@ -13,8 +13,9 @@ as a ratio to CEM's in the same round (median over rounds), per wall second and 
 process. The gradient solver scores as many candidates as CEM but adds one backward pass through the
 predictor per update, which is what its ratio shows.
 
-Run: ``python bench/bench_solvers.py`` (2 threads, 3 rounds of 2 requests: a few minutes on 2 cores),
-``--json F`` writes the figures; ``--iterations N`` shortens every solver to N rounds (the tests).
+Run: ``python bench/bench_solvers.py`` (2 threads, 3 rounds of 2 requests: a few minutes on 2 cores); it
+writes ``bench/results/bench_solvers.json``, ``--json F`` also every row; ``--iterations N`` shortens every
+solver to N rounds (the tests).
 """
 
 from __future__ import annotations
@@ -22,12 +23,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import statistics
 import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_file import add_results_argument, write_results  # noqa: E402
 
 
 def parse_args(argv=None):
@@ -40,6 +44,7 @@ def parse_args(argv=None):
                    help="shorten every solver to this many rounds (iterations / steps); default: the sweep's")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--json", type=Path, default=None)
+    add_results_argument(p)
     return p.parse_args(argv)
 
 
@@ -49,7 +54,6 @@ if ARGS is not None:
         os.environ[var] = str(ARGS.threads)
     os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
     sys.path.insert(0, str(ROOT))
-    sys.path.insert(0, str(ROOT / "bench"))
 
 import dalewm  # noqa: E402,F401  - chooses the matmul path (dalewm/numerics.py) before torch loads
 import torch  # noqa: E402
@@ -89,9 +93,23 @@ def build_model(preset: str):
     return model
 
 
+def page_figures(rows: list[dict]) -> dict:
+    """The figures docs/benchmarks.md shows, keyed by solver (``cem(goal_start)`` -> ``cem_goal_start``);
+    CEM's ratios to itself are 1 by construction and not recorded."""
+    f = {}
+    for r in rows:
+        n = re.sub(r"\W+", "_", r["solver"]).strip("_")
+        f.update({f"s_per_plan_{n}": r["s_per_plan"], f"cpu_s_per_plan_{n}": r["cpu_s_per_plan"],
+                  f"candidates_per_s_{n}": r["candidates_per_s"]})
+        if r["solver"] != "cem":
+            f.update({f"x_cem_wall_{n}": r["x_cem_wall"], f"x_cem_cpu_{n}": r["x_cem_cpu"]})
+    return f
+
+
 def main(args) -> dict:
     from orchestrator.sweep import load_sweep, preset_resolution
 
+    start = time.perf_counter()
     torch.set_num_threads(args.threads)
     sweep = load_sweep(args.sweep)
     preset = args.preset or sweep.preset
@@ -130,6 +148,8 @@ def main(args) -> dict:
            "requests": args.requests, "rounds": args.rounds, "iterations": args.iterations, "solvers": rows}
     if args.json:
         args.json.write_text(json.dumps(out, indent=2))
+    write_results("bench_solvers", {**page_figures(rows), "run_minutes": (time.perf_counter() - start) / 60},
+                  path=args.results)
     return out
 
 

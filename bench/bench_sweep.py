@@ -3,7 +3,8 @@
 Overhead = Ray start-up + the sweep's wall time during which no job function was running (scheduling,
 store writes, the final flush). The store's write time is printed separately (it overlaps running jobs
 when jobs run in parallel). A second, resumed run of the same sweep on the same store is timed too:
-it must run nothing, so its wall time is pure orchestrator overhead.
+it must run nothing, so its wall time is pure orchestrator overhead. The figures of a sweep that
+succeeded are written to ``bench/results/bench_sweep.json`` (``--results`` elsewhere):
 
     .venv/bin/python bench/bench_sweep.py [--sweep sweeps/smoke.yaml] [--num-cpus 2] [--store DIR]
 """
@@ -11,7 +12,6 @@ it must run nothing, so its wall time is pure orchestrator overhead.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import io
 import os
 import sys
@@ -22,7 +22,9 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from results_file import add_results_argument, write_results  # noqa: E402
 from orchestrator.commands.sweep import execute  # noqa: E402
 from orchestrator.store import ResultStore  # noqa: E402
 from orchestrator.job_graph import expand  # noqa: E402
@@ -35,6 +37,7 @@ def main() -> int:
     ap.add_argument("--sweep", default=str(Path(__file__).resolve().parent.parent / "sweeps" / "smoke.yaml"))
     ap.add_argument("--num-cpus", type=int, default=2)
     ap.add_argument("--store", default=None, help="store directory (default: a fresh temporary one)")
+    add_results_argument(ap)
     args = ap.parse_args()
 
     sweep = load_sweep(args.sweep)
@@ -46,11 +49,11 @@ def main() -> int:
     try:
         store = ResultStore(store_dir, writable=True)
         store.create()
-        first = execute(graph, store, ray, dataclasses.asdict(sweep), args.sweep, stream=io.StringIO())
+        first = execute(graph, store, ray, sweep.to_dict(), args.sweep, stream=io.StringIO())
         total = ray_start + first.wall_s
         t1 = time.perf_counter()
         resumed_store = ResultStore(store_dir, writable=True)
-        again = execute(graph, resumed_store, ray, dataclasses.asdict(sweep), args.sweep, stream=io.StringIO())
+        again = execute(graph, resumed_store, ray, sweep.to_dict(), args.sweep, stream=io.StringIO())
         resumed = time.perf_counter() - t1
     finally:
         t2 = time.perf_counter()
@@ -72,7 +75,12 @@ def main() -> int:
     print(f"store writes          {store.writer.write_s:8.2f} s  ({len(graph.jobs)} records, mostly during running jobs)")
     print(f"resumed run           {resumed:8.2f} s  (nothing to run: {again.counts()})")
     print(f"overhead share        {overhead / total:8.1%}  (target < 10%)")
-    return 0 if first.exit_code == 0 else 1
+    if first.exit_code != 0:
+        return 1
+    write_results("bench_sweep", {"total_s": total, "outside_jobs_s": overhead, "ray_start_s": ray_start,
+                                  "gaps_and_flush_s": first.overhead_s, "store_write_s": store.writer.write_s,
+                                  "resumed_s": resumed}, path=args.results)
+    return 0
 
 
 if __name__ == "__main__":

@@ -11,6 +11,8 @@ wall second (``cpu share``: about 1.0 when a one-thread training has its core, w
 for it). A share of the lone rate under 1 with a cpu share near 1 is contention (two trainings slowing
 each other through caches and memory); with a cpu share well under 1 it is starvation.
 
+Run: ``.venv/bin/python bench/bench_sweep_feeding.py``; it writes ``bench/results/bench_sweep_feeding.json``.
+
     .venv/bin/python bench/bench_sweep_feeding.py                  # small preset, 2 x 40 steps
     .venv/bin/python bench/bench_sweep_feeding.py --steps 10 --preset tiny --json out.json
 """
@@ -28,12 +30,14 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from dalewm.model.config import PRESETS  # noqa: E402
 from orchestrator.commands.sweep import execute  # noqa: E402
 from orchestrator.job_graph import expand  # noqa: E402
 from orchestrator.store import ResultStore  # noqa: E402
 from orchestrator.sweep import parse_sweep  # noqa: E402
+from results_file import add_results_argument, write_results  # noqa: E402
 from workers.runtime import init_ray, shutdown_ray  # noqa: E402
 
 
@@ -73,6 +77,7 @@ def main() -> int:
                     help="episodes of the evaluation beside a training (enough to outlast it)")
     ap.add_argument("--store", default=None, help="store directory (default: a fresh temporary one)")
     ap.add_argument("--json", default=None, help="write the figures to this file too")
+    add_results_argument(ap)
     args = ap.parse_args()
 
     store_dir = Path(args.store) if args.store else Path(tempfile.mkdtemp(prefix="bench_feeding_")) / "store"
@@ -111,7 +116,19 @@ def main() -> int:
     if args.json:
         Path(args.json).write_text(json.dumps({"preset": args.preset, "task": args.task, "steps": args.steps,
                                                "lone": lone, "pair": pair, "beside_eval": beside_eval}, indent=1))
+    write_results("bench_sweep_feeding", figures(lone, pair, beside_eval), path=args.results)
     return 0
+
+
+def figures(lone: dict, pair: list[dict], beside_eval: dict) -> dict[str, float]:
+    """Each training's clips/s and cpu share (the pair's in the order printed) and, beside other work, its
+    share of the lone rate."""
+    out = {"lone_clips_per_s": lone["clips_per_second"], "lone_cpu_share": lone["cpu_share"]}
+    for i, r in enumerate(pair, 1):
+        out |= {f"pair_clips_per_s_{i}": r["clips_per_second"], f"pair_cpu_share_{i}": r["cpu_share"],
+                f"pair_of_lone_{i}": r["of_lone"]}
+    return out | {"beside_eval_clips_per_s": beside_eval["clips_per_second"],
+                  "beside_eval_cpu_share": beside_eval["cpu_share"], "beside_eval_of_lone": beside_eval["of_lone"]}
 
 
 if __name__ == "__main__":

@@ -10,6 +10,9 @@ overhead ratio is the median over the alternating (Lightning, plain) pairs of th
 
     python bench/bench_train.py                      # collects small TwoRoom datasets into a temp dir
     python bench/bench_train.py --dataset DIR --presets small
+
+Either writes ``bench/results/bench_train.json``: the best wall-clock rates (``{preset}_lightning_clips_per_s``,
+``{preset}_plain_clips_per_s``) and both ratios.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import dalewm  # noqa: E402,F401  - chooses the matmul path (dalewm/numerics.py) before torch loads
@@ -40,6 +44,7 @@ from dalewm.model.world_model import LeWorldModel  # noqa: E402
 from dalewm.train import TrainConfig, fit  # noqa: E402
 from dalewm.training.data import train_loader  # noqa: E402
 from dalewm.training.schedule import warmup_cosine  # noqa: E402
+from results_file import add_results_argument, write_results  # noqa: E402
 
 
 def collect(task: str, resolution: int, episodes: int, root: Path) -> Path:
@@ -105,9 +110,11 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--episodes", type=int, default=24, help="episodes per collected dataset")
+    add_results_argument(ap)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     presets = [p for p in args.presets.split(",") if p]
+    figures = {}
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, variant {args.variant}, "
@@ -128,9 +135,13 @@ def main() -> int:
             lw, lc = max(r[0] for r in light), max(r[1] for r in light)
             pw, pc = max(r[0] for r in plain), max(r[1] for r in plain)
             paired = sorted(a[1] / b[1] for a, b in zip(light, plain))
+            figures.update({f"{preset}_lightning_clips_per_s": lw, f"{preset}_plain_clips_per_s": pw,
+                            f"{preset}_lightning_over_plain_best": lc / pc,
+                            f"{preset}_lightning_over_plain_median": statistics.median(paired)})
             print(f"{preset:8s} {params:>10,d} {PRESETS[preset].batch_size:>5d} | {lw:>10.1f} {pw:>10.1f} | "
                   f"{lc:>10.1f} {pc:>10.1f} | {lc / pc:>10.3f} | {statistics.median(paired):>8.3f} "
                   f"({', '.join(f'{r:.3f}' for r in paired)})", flush=True)
+    write_results("bench_train", figures, path=args.results)
     return 0
 
 

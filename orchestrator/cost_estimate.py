@@ -9,8 +9,9 @@ The estimate counts each job's work from its typed configuration (episodes and t
 steps and clips, plans x candidates, rollouts of diagnostic pairs, encoded frames) and turns the work into
 time with the figures of ``FIGURES``, one declared table in which every number names where it comes from:
 
-- ``measured``: a benchmark or command of this repository, the figure it prints and the docs page
-  table that holds it (docs/benchmarks.md, docs/science.md, docs/experiments.md);
+- ``measured``: read from the benchmark results ``bench/results/<benchmark>.json`` (the one source of
+  every benchmark figure; docs/benchmarks.md is generated from the same files), with the command that
+  wrote the file and its date;
 - ``data sheet``: a vendor's published peak;
 - ``assumption``: a utilisation no run of this code has measured yet (no GPU has run it), printed with
   every estimate beside what it implies (clips/s, ms per plan) and the benchmark figure that replaces it.
@@ -27,10 +28,12 @@ from __future__ import annotations
 
 import argparse
 import inspect
+import json
 import math
 import sys
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 from dalewm.data.clips import ClipDataset
@@ -56,27 +59,40 @@ class Figure:
     source: str
 
 
-_TASKS_TABLE = "docs/benchmarks.md, Tasks table"
-_TRAIN_FLOPS = ("bench/gpu_check.py count_step_flops (torch FlopCounterMode over forward + backward of "
-                "LeWorldModel.losses; on a GPU run, train.flops_per_step over the batch), dalewm variant, counted "
-                "on CPU batches of 4 and 8 PushT clips (the same per clip)")
+BENCH_RESULTS = Path(__file__).resolve().parents[1] / "bench" / "results"
+
+
+def _results(name: str) -> dict:
+    path = BENCH_RESULTS / f"{name}.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise RuntimeError(f"cost estimate: cannot read the benchmark results {path}: {e}") from None
+
+
+def measured(results: str, key: str, unit: str, scale: float = 1.0, note: str = "") -> Figure:
+    """A figure read from ``bench/results/<results>.json`` (times ``scale``: a unit change or a per-core
+    share), its source the command that measured it, the file and the date."""
+    data = _results(results)
+    try:
+        value = float(data["figures"][key]) * scale
+    except KeyError:
+        raise RuntimeError(f"cost estimate: bench/results/{results}.json has no figure {key!r}") from None
+    source = f"{data['command']}: {results}.{key} ({data.get('date') or 'date not recorded'})"
+    return Figure(value, unit, "measured", f"{source}; {note}" if note else source)
+
+
+_PER_CORE = 0.5   # bench_planner times 2 threads: candidates per core-second are half its rate
+_runs = _results("runs")["figures"]
 
 FIGURES: dict[str, Figure] = {
     # -- model work: FLOP counts (a property of the model, the same on every device) ---------------------
-    "train_flop_per_clip[paper]": Figure(40.7486e9, "FLOP per training clip", "measured", _TRAIN_FLOPS),
-    "train_flop_per_clip[small]": Figure(0.8071e9, "FLOP per training clip", "measured", _TRAIN_FLOPS),
-    "train_flop_per_clip[tiny]": Figure(0.01053e9, "FLOP per training clip", "measured",
-                                        "bench/gpu_check.py --device cpu --tiny --parts train: train.flops_per_step "
-                                        "(torch FlopCounterMode, dalewm) over its batch of 32 clips"),
-    "plan_flop_per_candidate[paper]": Figure(
-        0.1847e9, "FLOP per candidate, horizon 5", "measured",
-        "bench/bench_planner.py 'GFLOP per candidate' (the model's rollout), docs/benchmarks.md, Planner table"),
-    "plan_flop_per_candidate[small]": Figure(
-        0.008996e9, "FLOP per candidate, horizon 5", "measured",
-        "bench/bench_planner.py 'GFLOP per candidate' (the model's rollout), docs/benchmarks.md, Planner table"),
-    "plan_flop_per_candidate[tiny]": Figure(
-        0.0004447e9, "FLOP per candidate, horizon 5", "measured",
-        "bench/bench_planner.py --presets tiny 'GFLOP per candidate' (the model's rollout)"),
+    **{f"train_flop_per_clip[{p}]": measured("bench_flops", f"{p}_train_gflop_per_clip", "FLOP per training clip", 1e9,
+                                             "torch FlopCounterMode over forward + backward of the dalewm loss")
+       for p in ("paper", "small", "tiny")},
+    **{f"plan_flop_per_candidate[{p}]": measured("bench_flops", f"{p}_plan_gflop_per_candidate",
+                                                 "FLOP per candidate, horizon 5", 1e9, "the model's rollout")
+       for p in ("paper", "small", "tiny")},
     # -- the reference GPU ----------------------------------------------------------------------------------
     "gpu_peak_bf16": Figure(989e12, "FLOP/s, dense bf16 (H100 SXM)", "data sheet",
                             "NVIDIA H100 SXM data sheet, dense bf16 tensor core (bench/gpu_check.py PEAK_BF16_TFLOPS)"),
@@ -91,63 +107,42 @@ FIGURES: dict[str, Figure] = {
         "no GPU has run this code; bench/gpu_check.sh measures server.ms_per_plan (50 concurrent CEM 300 x 30 "
         "plans)"),
     # -- CPU model work (per core) ---------------------------------------------------------------------------
-    "cpu_train_clips_per_s[small]": Figure(72.1, "training clips per core-second", "measured",
-                                           "bench/bench_train.py, Lightning clips/s, one thread, docs/benchmarks.md, "
-                                           "Training table"),
-    "cpu_train_clips_per_s[tiny]": Figure(437.7, "training clips per core-second", "measured",
-                                          "bench/bench_train.py, Lightning clips/s, one thread, docs/benchmarks.md, "
-                                          "Training table"),
-    "sweep_train_clips_per_s[small]": Figure(0.46 * 64, "training clips/s of each of two trainings on 2 cores",
-                                             "measured",
-                                             "orchestrator sweep sweeps/tworoom_cpu.yaml: about 0.46 steps/s of batch "
-                                             "64 per training from the sweep's progress lines, docs/experiments.md, the CPU "
-                                             "experiments (a check on the one-thread rate, not used for the estimate)"),
-    "cpu_plan_candidates_per_s[paper]": Figure(439 / 2, "candidates per core-second", "measured",
-                                               "bench/bench_planner.py, 439 candidates/s on 2 threads (20 requests, "
-                                               "one per call: the CPU default), docs/benchmarks.md, Planner table"),
-    "cpu_plan_candidates_per_s[small]": Figure(2705 / 2, "candidates per core-second", "measured",
-                                               "bench/bench_planner.py, 2,705 candidates/s on 2 threads (20 "
-                                               "requests, one per call: the CPU default), docs/benchmarks.md, Planner table"),
+    **{f"cpu_train_clips_per_s[{p}]": measured("bench_train", f"{p}_lightning_clips_per_s",
+                                               "training clips per core-second", note="Lightning, one thread")
+       for p in ("small", "tiny")},
+    "sweep_train_clips_per_s[small]": Figure(
+        _runs["tworoom_sweep_small_train_steps_per_s"] * _runs["tworoom_sweep_small_train_batch"],
+        "training clips/s of each of two trainings on 2 cores", "measured",
+        "orchestrator sweep sweeps/tworoom_cpu.yaml: runs.tworoom_sweep_small_train_steps_per_s x its batch, "
+        "from the sweep's progress lines (a check on the one-thread rate, not used for the estimate)"),
+    **{f"cpu_plan_candidates_per_s[{p}]": measured("bench_planner", f"{p}_model_r20_per_call_candidates_per_s",
+                                                   "candidates per core-second", _PER_CORE,
+                                                   "2 threads, 20 requests one per call (the CPU default), halved")
+       for p in ("paper", "small")},
     # -- simulators and renderers (one core) -----------------------------------------------------------------
-    "sim_steps_per_s[pusht]": Figure(25189, "physics steps/s", "measured",
-                                     f"bench/bench_envs.py, PushT physics steps/s with expert actions, {_TASKS_TABLE}"),
-    "sim_steps_per_s[tworoom]": Figure(123789, "steps/s", "measured",
-                                       f"bench/bench_envs.py, TwoRoom steps/s of one state, {_TASKS_TABLE}"),
-    "sim_steps_per_s[reacher]": Figure(61335, "steps/s", "measured",
-                                       f"bench/bench_mujoco_envs.py, Reacher steps/s, {_TASKS_TABLE}"),
-    "sim_steps_per_s[cube]": Figure(693, "steps/s", "measured",
-                                    f"bench/bench_mujoco_envs.py, Cube steps/s, {_TASKS_TABLE}"),
-    "oracle_states_per_s[tworoom]": Figure(5.4e6, "states/s, step_batch on 300 rows", "measured",
-                                           f"bench/bench_envs.py, TwoRoom step_batch, {_TASKS_TABLE}"),
-    "step_render_per_s[pusht,64]": Figure(6371, "steps with a frame /s", "measured",
-                                          f"bench/bench_envs.py, PushT step + render/s at 64 px, {_TASKS_TABLE}"),
-    "step_render_per_s[pusht,224]": Figure(4694, "steps with a frame /s", "measured",
-                                           f"bench/bench_envs.py, PushT step + render/s at 224 px, {_TASKS_TABLE}"),
-    "step_render_per_s[tworoom,64]": Figure(35925, "steps with a frame /s", "measured",
-                                            f"bench/bench_envs.py, TwoRoom step + render/s at 64 px, {_TASKS_TABLE}"),
-    "step_render_per_s[tworoom,224]": Figure(29100, "steps with a frame /s", "measured",
-                                             f"bench/bench_envs.py, TwoRoom step + render/s at 224 px, {_TASKS_TABLE}"),
-    "render_per_s[reacher,64]": Figure(1245, "frames/s", "measured",
-                                       f"bench/bench_mujoco_envs.py, Reacher renders/s at 64 px, {_TASKS_TABLE}"),
-    "render_per_s[reacher,224]": Figure(407, "frames/s", "measured",
-                                        f"bench/bench_mujoco_envs.py, Reacher renders/s at 224 px, {_TASKS_TABLE}"),
-    "render_per_s[cube,64]": Figure(28.7, "frames/s", "measured",
-                                    f"bench/bench_mujoco_envs.py, Cube renders/s at 64 px, {_TASKS_TABLE}"),
-    "render_per_s[cube,224]": Figure(20.5, "frames/s", "measured",
-                                     f"bench/bench_mujoco_envs.py, Cube renders/s at 224 px, {_TASKS_TABLE}"),
+    "sim_steps_per_s[pusht]": measured("bench_envs", "pusht_physics_steps_per_s_expert",
+                                       "physics steps/s", note="with expert actions"),
+    "sim_steps_per_s[tworoom]": measured("bench_envs", "tworoom_steps_per_s", "steps/s"),
+    "sim_steps_per_s[reacher]": measured("bench_mujoco_envs", "reacher_steps_per_s", "steps/s"),
+    "sim_steps_per_s[cube]": measured("bench_mujoco_envs", "cube_steps_per_s", "steps/s"),
+    "oracle_states_per_s[tworoom]": measured("bench_envs", "tworoom_step_batch_states_per_s",
+                                             "states/s, step_batch on 300 rows"),
+    **{f"step_render_per_s[{t},{r}]": measured("bench_envs", f"{t}_step_render_per_s_{r}", "steps with a frame /s")
+       for t in ("pusht", "tworoom") for r in (64, 224)},
+    **{f"render_per_s[{t},{r}]": measured("bench_mujoco_envs", f"{t}_render_per_s_{r}", "frames/s")
+       for t in ("reacher", "cube") for r in (64, 224)},
     # -- the scripted experts and the PushT oracle -----------------------------------------------------------
-    "expert_steps[pusht]": Figure(158, "raw steps per episode (it stops at success)", "measured",
-                                  "python -m dalewm.data.experts.pusht --episodes 100, docs/science.md, Data, experts table"),
-    "expert_s_per_episode[pusht]": Figure(2.4, "core-seconds per episode (its own planning)", "measured",
-                                          "python -m dalewm.data.experts.pusht --episodes 100, docs/science.md, Data, "
-                                          "experts table"),
-    "expert_steps[cube]": Figure(66, "raw steps per episode (it stops when done)", "measured",
-                                 "python -m dalewm.data.experts.cube --episodes 100, docs/science.md, Data, experts table"),
-    "oracle_s_per_episode[pusht]": Figure(46 * 60 / 60, "core-seconds per episode at CEM 300 x 30, 50 steps",
-                                          "measured",
-                                          "orchestrator evaluate --model oracle --task pusht --episodes 20 "
-                                          "--eval-seeds 0 1 2: 46 minutes for 60 episodes in one process, "
-                                          "docs/science.md, Data, goal difficulty"),
+    "expert_steps[pusht]": measured("bench_envs", "pusht_expert_steps_per_episode",
+                                    "raw steps per episode (it stops at success)"),
+    "expert_s_per_episode[pusht]": measured("bench_envs", "pusht_expert_s_per_episode",
+                                            "core-seconds per episode (its own planning)"),
+    "expert_steps[cube]": measured("bench_mujoco_envs", "cube_expert_steps_per_episode",
+                                   "raw steps per episode (it stops when done)"),
+    "oracle_s_per_episode[pusht]": Figure(
+        _runs["pusht_oracle_minutes"] * 60 / _runs["pusht_oracle_episodes"],
+        "core-seconds per episode at CEM 300 x 30, 50 steps", "measured",
+        "orchestrator evaluate --model oracle --task pusht --episodes 20 --eval-seeds 0 1 2: "
+        "runs.pusht_oracle_minutes for runs.pusht_oracle_episodes episodes in one process"),
 }
 
 # the protocol the PushT oracle figure was measured under (docs/science.md, Data: CEM 300 x 30, horizon 5, 50 steps)

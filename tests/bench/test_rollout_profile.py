@@ -2,8 +2,9 @@
 
 One ``--quick`` subprocess run on the ``tiny`` preset with the ``aot_eager`` compile backend (dynamo
 traces the rollout without building C++ kernels, which takes minutes with a cold cache). It asserts on
-the JSON's layout and internal consistency only, never on wall time; a compile failure must be
-reported with its reason, which the second test checks without a subprocess.
+the JSON's layout and internal consistency only, never on wall time, and on the results file holding
+every figure the page's section reads; a compile failure must be reported with its reason, which the
+second test checks without a subprocess.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -19,13 +21,14 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[2]
 BENCH = ROOT / "bench" / "bench_rollout_profile.py"
+SECTION = ROOT / "bench" / "sections" / "40_rollout_profile.md.in"
 
 
 def test_rollout_profile_quick_tiny(tmp_path):
-    out = tmp_path / "profile.json"
+    out, results = tmp_path / "profile.json", tmp_path / "results.json"
     proc = subprocess.run(
         [sys.executable, str(BENCH), "--quick", "--preset", "tiny", "--compile-backend", "aot_eager",
-         "--json", str(out)],
+         "--json", str(out), "--results", str(results)],
         cwd=str(ROOT), capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, \
         f"exit {proc.returncode}\nstdout:\n{proc.stdout[-3000:]}\nstderr:\n{proc.stderr[-6000:]}"
@@ -79,6 +82,17 @@ def test_rollout_profile_quick_tiny(tmp_path):
         assert a["max_cost_diff_over_spread"] < 1e-3 and a["spearman"][0] > 0.9999, (name, a)
     # the costs vary across candidates, so the agreement figures are not vacuous
     assert base["min_relative_cost_spread"] > 1e-4
+
+    # the results file holds every figure of the page's section (the compiled ones where it compiled)
+    figures = json.loads(results.read_text())["figures"]
+    placeholders = " ".join(re.findall(r"\{\{(.+?)\}\}", SECTION.read_text()))
+    page = set(re.findall(r"bench_rollout_profile\.(\w+)", placeholders))
+    if "compiled" not in ran:
+        page = {k for k in page if "compiled" not in k}
+    assert page <= set(figures), sorted(page - set(figures))
+    assert figures["share_matmul_eager"] == d["profiles"]["eager"]["categories_ms"]["matmul"] / \
+        d["profiles"]["eager"]["ms_per_rollout"]
+    assert figures["cand_per_s_window"] == d["timing"]["window"]["cand_per_s_cpu"]
 
 
 def test_compile_failure_is_reported_not_raised():
