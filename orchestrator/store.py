@@ -12,6 +12,7 @@ Layout (see ``LAYOUT`` for the text of docs/results-store.md)::
     STORE/reports/<sweep name>/          the aggregate job's Markdown report and figures
     STORE/status.json                    the running orchestrator's live state (atomically replaced)
     STORE/.writer.lock, .writer.json     the writer's lock and its holder record (``orchestrator.store_lock``)
+    STORE/.writer.ray.json               the writer's embedded Ray runtime, for reaping (``workers.ray_leftovers``)
 
 A store is a directory or an object-storage URL (``s3://bucket/prefix``, ``dalewm.object_storage``). A
 remote store is worked on through a local working copy (the node cache's mirror of the URL): opening it

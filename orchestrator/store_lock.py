@@ -9,8 +9,10 @@ within ``STALE_S`` and not naming a pid gone from this host. A dead record is ta
 a holder that still has the file lock is alive whatever its heartbeat says (a stopped or hung process
 may wake up and write), and the refusal shows how old its heartbeat is.
 
-Readers (status, query, compare, report) touch neither file. Both start with ``PREFIX``, which the store
-does not count as content.
+A writer that started an embedded Ray runtime also records it in ``STORE/.writer.ray.json``, so the next
+writer can end what a killed one's runtime left running (``workers.ray_leftovers``). Readers (status,
+query, compare, report) touch none of these files. All start with ``PREFIX``, which the store does not
+count as content.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from dalewm.errors import InputError
 
 PREFIX = ".writer."
 LOCK_FILE, HOLDER_FILE = f"{PREFIX}lock", f"{PREFIX}json"
+RAY_FILE = f"{PREFIX}ray.json"   # what the writer's embedded Ray runtime is (workers.ray_leftovers)
 HEARTBEAT_S = 5.0
 STALE_S = 60.0   # a dozen missed beats, and room for clocks of hosts sharing a store to disagree
 

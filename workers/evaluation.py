@@ -5,10 +5,13 @@ Per evaluation seed the episodes are a fixed list drawn from the held-out split
 each free simulation worker takes a chunk and runs it in lock-step against one shared model server.
 Results are keyed by (eval_seed, episode), so re-running a chunk is harmless.
 
-Faults: a simulation worker that dies has its chunk re-run on a replacement worker; a chunk that
-fails because the model server was unreachable past its retries is re-run too (up to
-``max_failures`` of either). The model server itself restarts (``max_restarts``) and in-flight plan
-calls are re-issued (``max_task_retries``). The result holds exactly the planned episodes.
+Faults: a simulation worker that dies has its chunk re-run on a replacement worker, and one whose
+process dies while it starts (before it is ready) is replaced the same way, so neither costs the job a
+retry; a chunk that fails because the model server was unreachable past its retries is re-run too (up
+to ``max_failures`` of these together). A worker that cannot start (its ``__init__`` raises, or every
+start dies within that budget) fails the job with a ``WorkerStartError`` naming it, not a retry. The
+model server itself restarts (``max_restarts``) and in-flight plan calls are re-issued
+(``max_task_retries``). The result holds exactly the planned episodes.
 
 ``online_success`` is in percent (the paper's unit): the mean over evaluation seeds of each seed's
 success rate; n is the number of episodes behind it (seeds x episodes per seed).
@@ -101,32 +104,78 @@ def _is_unreachable_server(exc: Exception) -> bool:
     return isinstance(cause, ray.exceptions.RayActorError)
 
 
+class WorkerStartError(RuntimeError):
+    """A simulation worker that cannot start: its ``__init__`` raised, or its process died at every start
+    within the failure budget. Not lost work (``orchestrator.scheduler.is_lost_work``): the same job would
+    fail the same way, so it fails once, naming the worker and why."""
+
+
+def _start_pool(pool: list, workers: int, spawn: Callable, budget: Callable[[str], bool], report: dict) -> None:
+    """Fill ``pool`` with ``workers`` simulation workers, each ready: a worker whose process dies while
+    starting (before or in ``__init__``) is replaced by a fresh one, as a worker dying mid-chunk is, while
+    ``budget(kind)`` allows. ``pool`` holds every live actor throughout, for the caller to stop."""
+    pool.extend(spawn(slot) for slot in range(workers))
+    pending = {actor.ready.remote(): slot for slot, actor in enumerate(pool)}
+    while pending:
+        (ref,), _ = ray.wait(list(pending), num_returns=1)
+        slot = pending.pop(ref)
+        try:
+            ray.get(ref)
+            continue
+        except ray.exceptions.RayActorError as exc:
+            died = exc
+        ray.kill(pool[slot], no_restart=True)
+        if died.actor_init_failed:   # its __init__ raised: the same arguments raise again
+            raise WorkerStartError(f"simulation worker {slot} cannot start: {_last_line(died)}")
+        if not budget("worker_start_failures"):
+            raise WorkerStartError(f"simulation worker {slot} died while starting, "
+                                   f"{report['worker_start_failures'] + 1} times: {_last_line(died)}")
+        pool[slot] = spawn(slot)
+        pending[pool[slot].ready.remote()] = slot
+
+
+def _last_line(exc: BaseException) -> str:
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    return lines[-1] if lines else exc.__class__.__name__
+
+
 def run_chunks(chunks: list[list[EpisodeSpec]], resolution: int, submit: Callable, *, workers: int,
                max_failures: int, name: str | None, progress: Callable[[int, int], None] | None,
                report: dict) -> dict[tuple[int, int], EpisodeResult]:
     """Run every chunk on ``workers`` simulation workers; returns one result per planned episode.
 
     ``submit(worker, chunk)`` starts a chunk on a worker and returns the call's object ref (a dict of
-    results keyed by (eval_seed, episode)).
+    results keyed by (eval_seed, episode)). Workers that die while starting, workers that die mid-chunk
+    and chunks that lost the model server share one budget of ``max_failures``, counted in ``report``.
     """
     expected = {spec.key for chunk in chunks for spec in chunk}
     results: dict[tuple[int, int], EpisodeResult] = {}
     generation = [0] * workers
+    failures = 0
 
     def spawn(slot: int):
         options = {"name": f"{name}/sim{slot}.{generation[slot]}"} if name else {}
         generation[slot] += 1
         return SimWorker.options(**options).remote(resolution=resolution, seed=slot)
 
-    pool = [spawn(slot) for slot in range(workers)]
-    # Start every worker's first chunk together: requests that arrive together are batched together,
-    # and lock-step workers that start in phase tend to stay in phase.
-    ray.get([actor.ready.remote() for actor in pool])
-    queued = deque(range(len(chunks)))
-    free = deque(range(workers))
-    in_flight: dict = {}
-    failures = 0
+    def budget(kind: str) -> bool:
+        """Count one failure of ``kind`` if the budget allows another (False: it is spent)."""
+        nonlocal failures
+        report.setdefault(kind, 0)
+        if failures >= max_failures:
+            return False
+        failures += 1
+        report[kind] += 1
+        return True
+
+    pool: list = []
     try:
+        # Start every worker's first chunk together: requests that arrive together are batched together,
+        # and lock-step workers that start in phase tend to stay in phase.
+        _start_pool(pool, workers, spawn, budget, report)
+        queued = deque(range(len(chunks)))
+        free = deque(range(workers))
+        in_flight: dict = {}
         while queued or in_flight:
             while queued and free:
                 slot, c = free.popleft(), queued.popleft()
@@ -137,18 +186,14 @@ def run_chunks(chunks: list[list[EpisodeSpec]], resolution: int, submit: Callabl
             try:
                 out = ray.get(ref)
             except ray.exceptions.RayTaskError as exc:  # raised inside the worker
-                if not _is_unreachable_server(exc) or failures >= max_failures:
+                if not _is_unreachable_server(exc) or not budget("server_failures"):
                     raise
-                failures += 1
-                report["server_failures"] = report.get("server_failures", 0) + 1
                 queued.appendleft(c)
                 free.append(slot)
                 continue
-            except ray.exceptions.RayActorError:  # the worker itself died
-                if failures >= max_failures:
+            except ray.exceptions.RayActorError:  # the worker itself died (mid-chunk, or its replacement at start)
+                if not budget("worker_failures"):
                     raise
-                failures += 1
-                report["worker_failures"] = report.get("worker_failures", 0) + 1
                 ray.kill(pool[slot], no_restart=True)
                 pool[slot] = spawn(slot)
                 queued.appendleft(c)

@@ -11,6 +11,15 @@ STARTS = 3  # tries to start the embedded runtime (Ray gives its raylet a fixed 
 # Every worker process of this driver's job chooses its matmul path first thing (dalewm/numerics.py): Ray
 # rebuilds actor classes and remote functions by value, which imports torch before any of our modules.
 JOB_RUNTIME_ENV = {"worker_process_setup_hook": "dalewm.numerics.activate"}
+_started_session: str | None = None  # the session directory of the embedded runtime this process started
+
+
+def embedded_session() -> str | None:
+    """The session directory of the embedded Ray runtime this process started (None: it joined a cluster,
+    or started none), for ``workers.ray_leftovers`` to record."""
+    import ray
+
+    return _started_session if ray.is_initialized() else None
 
 
 def init_ray(num_cpus: int | None = None, address: str | None = None, num_gpus: int | None = None):
@@ -18,6 +27,7 @@ def init_ray(num_cpus: int | None = None, address: str | None = None, num_gpus: 
 
     An already initialised runtime is reused as it is, so a test session shares one start.
     """
+    global _started_session
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
     import ray
@@ -41,9 +51,11 @@ def init_ray(num_cpus: int | None = None, address: str | None = None, num_gpus: 
     for attempt in range(STARTS):
         try:
             # address="local": always a new runtime, never a cluster that happens to run on this machine
-            ray.init(address="local", num_cpus=cpus, num_gpus=num_gpus if num_gpus is not None else _local_gpus(),
-                     include_dashboard=False, object_store_memory=OBJECT_STORE_BYTES, logging_level="ERROR",
-                     log_to_driver=True, configure_logging=True, runtime_env=JOB_RUNTIME_ENV)
+            context = ray.init(address="local", num_cpus=cpus,
+                               num_gpus=num_gpus if num_gpus is not None else _local_gpus(), include_dashboard=False,
+                               object_store_memory=OBJECT_STORE_BYTES, logging_level="ERROR", log_to_driver=True,
+                               configure_logging=True, runtime_env=JOB_RUNTIME_ENV)
+            _started_session = context.address_info.get("session_dir")
             return ray
         except Exception as exc:  # noqa: BLE001 - only Ray's start-up timeout is retried
             if "timed out during startup" not in str(exc) or attempt == STARTS - 1:
@@ -118,7 +130,9 @@ def _local_gpus() -> int:
 
 
 def shutdown_ray() -> None:
+    global _started_session
     import ray
 
     if ray.is_initialized():
         ray.shutdown()
+    _started_session = None

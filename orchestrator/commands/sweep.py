@@ -79,6 +79,19 @@ def _claim(lock, runs, store, args) -> None:
         check_name(graph, store, args.replace, str(path))
 
 
+def _reap_dead_runtime(store) -> None:
+    """End what the embedded Ray runtime of a killed earlier writer of ``store`` left running (its agents
+    outlive it by a minute or two), and say so."""
+    from orchestrator.store_lock import RAY_FILE
+    from workers import ray_leftovers
+
+    reaped = ray_leftovers.reap(store.root / RAY_FILE)
+    if reaped is not None and reaped.processes:
+        names = ", ".join(sorted({name for _, name in reaped.processes}))
+        sys.stderr.write(f"orchestrator: stopped {len(reaped.processes)} processes left by the Ray runtime of a "
+                         f"dead run (pid {reaped.driver_pid}): {names}\n")
+
+
 def sweep_files(path: str) -> list:
     """The sweep files ``path`` names: itself, or a directory's ``*.yaml`` in name order (one command
     runs a set such as ``sweeps/paper/``)."""
@@ -173,7 +186,8 @@ def run(args) -> int:
             sys.stderr.write("\n".join(power_lines(sweep)) + "\n")
         return 0
     store = ResultStore(args.store, writable=True)  # refuses a foreign / incompatible / unwritable store
-    from orchestrator.store_lock import lock_for
+    from orchestrator.store_lock import RAY_FILE, lock_for
+    from workers import ray_leftovers
     from workers.runtime import describe_cluster, init_ray
 
     lock = lock_for(store, wait=args.wait)
@@ -181,11 +195,13 @@ def run(args) -> int:
     try:
         if store.url is not None or store.root.is_dir():  # an existing store: refuse a second writer or a taken
             _claim(lock, runs, store, args)               # name before starting Ray
+            _reap_dead_runtime(store)
         ray = init_ray(num_cpus=args.num_cpus, address=args.address)  # an unreachable --address: exit 2, nothing written
         sys.stderr.write(f"orchestrator: {describe_cluster(args.address)}\n")
         if not lock.held:  # a new store: its directory is made only once Ray answered
             _claim(lock, runs, store, args)
         store.create()
+        ray_leftovers.record(store.root / RAY_FILE)   # an embedded runtime: what the next start reaps if we are killed
         removed = [str(p.relative_to(store.root)) for p in store.remove_leftovers()]
         if removed:
             more = f" and {len(removed) - 3} more" if len(removed) > 3 else ""
@@ -203,6 +219,8 @@ def run(args) -> int:
             if summaries[-1][1].halted:
                 break
     finally:
+        if lock.held:
+            ray_leftovers.forget(store.root / RAY_FILE)
         lock.release()
     for graph, summary in summaries:
         _print_summary(graph, summary, store)

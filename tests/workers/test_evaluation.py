@@ -147,3 +147,101 @@ def test_bad_arguments_are_input_errors(ray_session, tiny_tworoom, tmp_path):
         evaluate(bad, tiny_tworoom.path, SEEDS, 2, 1, CFG)
     with pytest.raises(InputError, match="no such file"):
         evaluate({"kind": "checkpoint", "path": str(tmp_path / "none.ckpt")}, tiny_tworoom.path, SEEDS, 2, 1, CFG)
+
+
+def sim_worker_dying_at_start(marker, every_start: bool = False, raises: bool = False):
+    """The SimWorker actor (its own code, its process title) with a process that exits inside ``__init__``:
+    on the first start only (the start that removes ``marker`` dies), or at every start while ``marker``
+    exists (``every_start``: a worker that can never start). ``raises``: ``__init__`` raises instead (bad
+    arguments), the process lives on."""
+    import os
+
+    import ray
+
+    from workers.sim_worker import SimWorker as Actor
+
+    class SimWorker(Actor.__ray_metadata__.modified_class):   # the plain class under Ray's actor wrapper
+        def __init__(self, *args, **kwargs):
+            if every_start:
+                dies = marker.exists()
+            else:
+                try:
+                    marker.unlink()
+                    dies = True
+                except FileNotFoundError:
+                    dies = False
+            if dies and raises:
+                raise ValueError("no such simulator")
+            if dies:
+                os._exit(1)
+            super().__init__(*args, **kwargs)
+
+    return ray.remote(num_cpus=1)(SimWorker)
+
+
+def test_a_worker_that_dies_while_starting_is_replaced_without_a_job_retry(ray_session, baseline, tiny_tworoom,
+                                                                           tmp_path, monkeypatch):
+    """The oracle's evaluate job, run by the scheduler with the real job runner: the first simulation
+    worker to start dies in ``__init__``; the job finishes at its first run with the undisturbed numbers."""
+    import workers.evaluation
+    from orchestrator.job_graph import expand
+    from orchestrator.job_kinds import KINDS, Resources
+    from orchestrator.scheduler import DONE, Demand, Outcome, Scheduler
+    from orchestrator.store import ResultStore
+    from orchestrator.sweep import parse_sweep
+
+    sweep = {"name": "start_fault", "task": "tworoom", "preset": "tiny", "dataset": {"episodes": 300, "max_steps": 60},
+             "variants": {"lewm": {}}, "train": {"seeds": [0], "epochs": 1},
+             "evaluate": {"episodes": EPISODES, "seeds": list(SEEDS), "references": ["oracle"],
+                          "solver": {"samples": CFG.samples, "iterations": CFG.iterations, "elites": CFG.elites}},
+             "resources": {"sim_workers": 2, "gpus_per_train": 0, "model_server_gpus": 0}}
+    graph = expand(parse_sweep(sweep, "start_fault.yaml"))
+    (oracle,) = [job for job in graph.of_kind("evaluate") if job.config.is_reference]
+    capacity = Demand(2, 0)
+    resources = Resources(graph, capacity)
+    runs = []
+
+    def run(job, ctx):
+        if job.id == oracle.id:
+            runs.append(job.id)
+            return KINDS[job.kind].run(job, ctx, resources)
+        return Outcome(outputs={"dataset": str(tiny_tworoom.path)} if job.kind == "collect" else {})
+
+    marker = tmp_path / "die-at-start"
+    marker.touch()
+    monkeypatch.setattr(workers.evaluation, "SimWorker", sim_worker_dying_at_start(marker))
+    store = ResultStore(tmp_path / "store", writable=True)
+    store.create()
+    summary = Scheduler(graph, store, {kind: run for kind in KINDS}, resources.demand, capacity, retries=2).run()
+    assert not marker.exists()                    # a worker did die while starting
+    assert summary.states[oracle.id] == DONE, summary.errors.get(oracle.id)
+    assert summary.retried == {} and runs == [oracle.id]   # no job-level retry spent on it
+    stage = store.stage(oracle.id, "evaluate")
+    for key in ("success", "steps_to_success", "final_cost", "pairs"):
+        assert np.array_equal(stage.arrays[key][1], baseline[0].arrays[key][1]), key
+    assert stage.metrics["online_success"].value == baseline[0].metrics["online_success"].value
+
+
+@pytest.mark.parametrize("raises", [False, True], ids=["process_dies_at_every_start", "init_raises"])
+def test_a_worker_that_cannot_start_fails_the_evaluation_once_naming_it(ray_session, tiny_tworoom, tmp_path,
+                                                                        monkeypatch, raises):
+    """Bounded: a process that dies at every start is replaced ``max_failures`` times, an ``__init__`` that
+    raises not at all; then one clear error that the scheduler does not take for lost work (no job retry)."""
+    import workers.evaluation
+    from orchestrator.scheduler import is_lost_work
+
+    marker = tmp_path / "never-starts"
+    marker.touch()
+    monkeypatch.setattr(workers.evaluation, "SimWorker", sim_worker_dying_at_start(marker, every_start=True,
+                                                                                   raises=raises))
+    report = {}
+    with pytest.raises(workers.evaluation.WorkerStartError) as caught:
+        workers.evaluation.evaluate_reference("greedy", tiny_tworoom.path, SEEDS, EPISODES, workers=1,
+                                              max_failures=1, report=report)
+    if raises:
+        assert "cannot start" in str(caught.value) and "no such simulator" in str(caught.value)
+        assert report.get("worker_start_failures", 0) == 0
+    else:
+        assert "simulation worker 0 died while starting, 2 times" in str(caught.value)
+        assert report["worker_start_failures"] == 1
+    assert not is_lost_work(caught.value)
