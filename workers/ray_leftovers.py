@@ -19,8 +19,7 @@ import socket
 from dataclasses import dataclass
 from pathlib import Path
 
-import ray  # noqa: F401  - puts Ray's own copy of psutil on the path
-import psutil  # noqa: E402
+import psutil
 
 from workers.runtime import embedded_session
 
