@@ -73,6 +73,7 @@ from dalewm.diagnostics.config import DiagnosticsConfig  # noqa: E402
 from dalewm.diagnostics.runner import run_suite, subject_for  # noqa: E402
 from dalewm.envs import make  # noqa: E402
 from dalewm.planning.model_spec import load_world_model  # noqa: E402
+from dalewm.planning.solver_configs import CEMConfig  # noqa: E402
 
 
 class Clock:
@@ -209,7 +210,7 @@ def run_bench(args, tmp: Path) -> int:
     ds = open_dataset(dataset)
     spec = {"kind": "checkpoint", "path": checkpoint}
     cfg = DiagnosticsConfig(plan_real_pairs=args.pairs, candidates=args.candidates, cem_pairs=args.cem_pairs,
-                            samples=args.samples, iterations=args.iterations, elites=args.elites)
+                            solver=CEMConfig(samples=args.samples, iterations=args.iterations, elites=args.elites))
     print(f"dataset {dataset} ({ds.num_episodes} episodes), checkpoint {checkpoint}")
     print(f"plan_real {args.pairs} pairs x {args.candidates} candidates; cem_stage {args.cem_pairs} pairs, "
           f"CEM {args.samples} x {args.iterations}, top {args.elites}; torch threads {args.threads}; "

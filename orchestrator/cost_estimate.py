@@ -42,7 +42,7 @@ from dalewm.data.dataset import split_episodes
 from dalewm.diagnostics.cem_stage import stage_size
 from dalewm.diagnostics.runner import CEM_DIAGNOSTICS, POPULATION_DIAGNOSTICS
 from dalewm.planning.actions import FRAMESKIP
-from dalewm.planning.solver_configs import needs_gradient
+from dalewm.planning.solvers import needs_gradient
 from orchestrator.job_graph import DiagnoseJob, EvaluateJob, Job, JobGraph, JobKind, TrainJob
 from orchestrator.sweep import ResourcesSection
 
@@ -394,7 +394,7 @@ def _diagnose(job: Job, ctx: _Context, cost: KindCost) -> None:
         frames += 2 * cfg.plan_real_pairs
         sim += n * cfg.horizon * FRAMESKIP / rate
     if run & set(CEM_DIAGNOSTICS):          # one CEM run per cem_stage pair, its stage candidates rolled out
-        solver = cfg.cem_stage_solver
+        solver = cfg.solver
         n = cfg.cem_pairs * solver.candidates_per_plan
         plans += cfg.cem_pairs
         candidates += n
@@ -420,7 +420,7 @@ def _diagnose_oracle(c: DiagnoseJob, data, rate: float, cost: KindCost) -> None:
         candidates += n
         sim += 2 * n * cfg.horizon * FRAMESKIP / rate
     if run & set(CEM_DIAGNOSTICS):
-        solver = cfg.cem_stage_solver
+        solver = cfg.solver
         plans += cfg.cem_pairs
         candidates += cfg.cem_pairs * solver.candidates_per_plan
         sim += cfg.cem_pairs * oracle_plan_seconds(c.task, solver)

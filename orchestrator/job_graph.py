@@ -29,7 +29,8 @@ from pydantic import Field
 from dalewm.config import Config
 from dalewm.data.collect import CollectConfig
 from dalewm.diagnostics.config import DIAGNOSTICS, SOLVER_DIAGNOSTICS, DiagnosticsConfig
-from dalewm.planning.solver_configs import CEMConfig, SolverConfig
+from dalewm.planning.solver_configs import CEMConfig
+from dalewm.planning.solvers import SolverConfig
 from dalewm.planning.evaluation import EvaluationConfig
 from dalewm.training.config import TrainConfig, TrainSettings
 from orchestrator.store import STORE_FORMAT
@@ -290,7 +291,7 @@ def checkpoint_jobs(sweep: Sweep, train: Job) -> list[Job]:
     grid = sweep.solvers
     solvers = [s for s in grid if unfit(s, c.arm.weights) is None]
     diagnostics = sweep.diagnose_configs(c.arm.weights) if sweep.diagnostics.run else []
-    stage_solvers = [d.cem_stage_solver for d in diagnostics]
+    stage_solvers = [d.solver for d in diagnostics]
     out = []
     for epoch in sweep.train.checkpoint_epochs():
         common = {"task": c.task, "train": train.id, "dataset": c.dataset, "epoch": epoch, "split_seed": c.split_seed}
@@ -300,7 +301,7 @@ def checkpoint_jobs(sweep: Sweep, train: Job) -> list[Job]:
                              (train.id,), f"{train.label} e{epoch} evaluate{name}"))
         for i, cfg in enumerate(diagnostics):
             run = [n for n in DIAGNOSTICS if n in sweep.diagnostics.run and (i == 0 or n in SOLVER_DIAGNOSTICS)]
-            name = f" {solver_label(cfg.cem_stage_solver, stage_solvers)}" if len(diagnostics) > 1 else ""
+            name = f" {solver_label(cfg.solver, stage_solvers)}" if len(diagnostics) > 1 else ""
             out.append(_make(JobKind.DIAGNOSE, DiagnoseJob(**common, run=run, diagnostics=cfg), (train.id,),
                              f"{train.label} e{epoch} diagnose{name}"))
     return out

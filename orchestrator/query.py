@@ -88,9 +88,25 @@ def _stage_solver_dict(diagnostics: dict) -> dict | None:
     """The CEM-stage solver of a stored DiagnosticsConfig, as a mapping; None for one this code cannot
     read (a store written by another version): its rows then carry no solver."""
     try:
-        return DiagnosticsConfig.model_validate(diagnostics).cem_stage_solver.to_dict()
+        return DiagnosticsConfig.model_validate(_current_form(diagnostics)).solver.to_dict()
     except ValidationError:
         return None
+
+
+# the sizes a stored DiagnosticsConfig described its CEM-stage CEM with before ``solver`` was its one description
+_FLAT_CEM = ("samples", "iterations", "elites", "var_scale", "horizon")
+
+
+def _current_form(diagnostics: dict) -> dict:
+    """A stored DiagnosticsConfig in today's form: an older store's flat CEM sizes (with no ``solver``) are
+    that CEM, planning once per pair; its ``solver``, where it had one, was that solver already (the sizes
+    then kept their defaults)."""
+    flat = {k: diagnostics[k] for k in _FLAT_CEM if k in diagnostics}
+    if not flat:
+        return diagnostics
+    current = {k: v for k, v in diagnostics.items() if k not in _FLAT_CEM}
+    current.setdefault("solver", {"kind": "cem", **flat, "receding_horizon": flat.get("horizon", 5)})
+    return current
 
 
 def primary_solver(sweep: dict, coordinates: dict[str, str] | None = None) -> str | None:

@@ -152,7 +152,7 @@ class Tables:
         solver table's comparisons (online success at the last epoch, the oracle's once), Holm per task."""
         from pydantic import TypeAdapter, ValidationError
 
-        from dalewm.planning.solver_configs import SolverConfig
+        from dalewm.planning.solvers import SolverConfig
 
         self.primary: dict[str, str | None] = {}
         self.solver_list: dict[str, list[str]] = {}

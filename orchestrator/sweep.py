@@ -26,11 +26,12 @@ from pydantic import (Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, Po
                       WrapValidator, model_validator)
 
 from dalewm.config import Config
-from dalewm.diagnostics.config import DIAGNOSTICS, SOLVER_DIAGNOSTICS, DiagnosticsConfig, is_sampling
+from dalewm.diagnostics.config import DIAGNOSTICS, SOLVER_DIAGNOSTICS, DiagnosticsConfig
 from dalewm.envs import TASK_NAMES
 from dalewm.errors import InputError, input_error
 from dalewm.model.config import PRESETS, VARIANTS, resolve_weights
-from dalewm.planning.solver_configs import CEMConfig, SolverConfig, needs_gradient
+from dalewm.planning.solver_configs import CEMConfig
+from dalewm.planning.solvers import SolverConfig, is_sampling, needs_gradient
 from dalewm.planning.evaluation import EvaluationConfig
 from dalewm.planning.references import REFERENCES, ROLES
 from dalewm.training.config import TrainSettings
@@ -43,10 +44,6 @@ VARIANT_WEIGHTS: dict[str, dict[str, float]] = {name: w.to_dict() for name, w in
 
 # SPEC section 4: who collects each task's data.
 DEFAULT_POLICY = {"pusht": "expert", "tworoom": "expert", "reacher": "random", "cube": "expert"}
-
-# diagnostics settings that default to the evaluation's sampling solver's (evaluate.solver) when the file leaves
-# them out; a setting the file gives overrides that solver's
-CEM_SHARED = ("samples", "iterations", "elites", "var_scale", "horizon")
 
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
 
@@ -166,11 +163,10 @@ class EvaluateSection(EvaluationConfig):
 
 
 class DiagnosticsSection(DiagnosticsConfig):
-    """Which diagnostics run on every evaluated checkpoint (``run``), and their DiagnosticsConfig sizes.
-    cem_stage and elite_geometry plan with each sampling solver of ``evaluate.solver`` that plans the
-    checkpoint (one diagnose job each; samples, iterations, elites, var_scale and horizon given here
-    override that solver's), or with this section's own ``solver``; without a sampling solver, with the
-    CEM of those settings (the paper's by default)."""
+    """Which diagnostics run on every evaluated checkpoint (``run``), and their DiagnosticsConfig. cem_stage
+    and elite_geometry plan with each sampling solver of ``evaluate.solver`` that plans the checkpoint (one
+    diagnose job each), or with this section's own ``solver`` when the file gives one; without a sampling
+    solver in the evaluation, with the default's paper CEM."""
 
     run: list[Literal[DIAGNOSTICS]] = Field(default_factory=list)
     """diagnostics to run (an empty list: none)"""
@@ -193,21 +189,12 @@ class DiagnosticsSection(DiagnosticsConfig):
 
     def config(self, solver=None) -> DiagnosticsConfig:
         """The resolved DiagnosticsConfig for the CEM-stage runs of ``solver`` (an evaluation's solver, or
-        None): the file's settings over the solver's over the defaults. A CEM that the flat CEM settings
-        describe is given by them (so a CEM sweep's diagnose jobs keep the ids they had before ``solver``
-        existed); any other sampling solver is the config's ``solver``; the file's own ``solver`` wins."""
+        None): the file's settings, with its own ``solver`` if it gives one, else ``solver`` when it samples
+        (planning once per pair: its receding horizon is its horizon), else the default's."""
         given = {k: getattr(self, k) for k in self.model_fields_set if k not in ("run", "calibration")}
-        if "solver" in given or solver is None or not is_sampling(solver):
-            return DiagnosticsConfig(**given)
-        sizes = {k: given.pop(k) for k in CEM_SHARED if k in given}
-        stage = type(solver)(**{**solver.model_dump(), **sizes,
-                                "receding_horizon": min(solver.receding_horizon, sizes.get("horizon", solver.horizon))})
-        if isinstance(stage, CEMConfig):
-            flat = {k: getattr(stage, k) for k in CEM_SHARED}
-            if stage.model_copy(update={"receding_horizon": stage.horizon}) == \
-                    CEMConfig(**flat, receding_horizon=stage.horizon):
-                return DiagnosticsConfig(**flat, **given)
-        return DiagnosticsConfig(solver=stage, horizon=stage.horizon, **given)
+        if "solver" not in given and solver is not None and is_sampling(solver):
+            given["solver"] = type(solver)(**{**solver.model_dump(), "receding_horizon": solver.horizon})
+        return DiagnosticsConfig(**given)
 
 
 class ResourcesSection(Config):
@@ -303,13 +290,13 @@ class Sweep(Config):
     def diagnose_configs(self, weights: dict) -> list[DiagnosticsConfig]:
         """The DiagnosticsConfig of each diagnose job of a checkpoint trained with ``weights``: one per sampling
         solver of the grid that plans it (the first job also runs the diagnostics that use no solver); one
-        when the file names diagnostics.solver, when no solver diagnostic runs (then as for the first
-        solver) or when the grid has no sampling solver (then the CEM of the diagnostics settings)."""
+        when the file names diagnostics.solver, when no solver diagnostic runs (then with the first sampling
+        solver, whose horizon plan_real's candidates take) or when the grid has no sampling solver (then
+        the diagnostics' default solver)."""
         sampling = [s for s in self.solvers if is_sampling(s) and unfit(s, weights) is None]
         if "solver" in self.diagnostics.model_fields_set or not sampling \
                 or not set(self.diagnostics.run) & set(SOLVER_DIAGNOSTICS):
-            first = self.solvers[0] if self.solvers else None
-            return [self.diagnostics.config(first if isinstance(first, CEMConfig) else None)]
+            return [self.diagnostics.config(sampling[0] if sampling else None)]
         return [self.diagnostics.config(s) for s in sampling]
 
     def diagnostics_config(self) -> DiagnosticsConfig:
@@ -468,20 +455,12 @@ def _check_solvers(sweep: Sweep, where: str) -> None:
 
 
 def _check_diagnostics(sweep: Sweep, where: str) -> None:
-    """The resolved diagnostics of every arm validate, and the file's CEM-stage sizes fit each solver they
-    override (an MPPI has no var_scale), and a file's own solver plans every arm."""
+    """The resolved diagnostics of every arm validate, and a file's own solver plans every arm."""
     d = sweep.diagnostics
     own = "solver" in d.model_fields_set
     for variant, weights in _arms(sweep):
-        if own and d.solver is not None and unfit(d.solver, weights):
+        if own and unfit(d.solver, weights):
             raise InputError(where, "diagnostics.solver", f"cannot plan variant {variant}: {unfit(d.solver, weights)}")
-        if not own and set(d.run) & set(SOLVER_DIAGNOSTICS):
-            for s in sweep.solvers:
-                if is_sampling(s) and unfit(s, weights) is None:
-                    for k in CEM_SHARED:
-                        if k in d.model_fields_set and k not in type(s).model_fields:
-                            raise InputError(where, f"diagnostics.{k}", f"cem_stage plans with evaluate.solver's "
-                                                                        f"{s.kind}, which has no {k}")
         try:
             sweep.diagnose_configs(weights)
         except ValidationError as exc:

@@ -22,7 +22,7 @@ import ray
 from dalewm.data.normalization import NormStats
 from dalewm.envs import make, rollout_batch
 from dalewm.planning.actions import task_normalizer
-from dalewm.planning.solver_configs import SolverConfig
+from dalewm.planning.solvers import SolverConfig
 from dalewm.planning.mpc import BUDGET, EpisodeResult, EpisodeSpec, run_episodes
 from dalewm.planning.references import make_controller, run_controller_episodes
 

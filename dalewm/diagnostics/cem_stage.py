@@ -1,6 +1,6 @@
 """CEM-stage Spearman (paper section 4.4, appendix A): rank agreement along the optimiser's own path.
 
-For each of 15 held-out pairs the CEM-stage solver runs once (``DiagnosticsConfig.cem_stage_solver``:
+For each of 15 held-out pairs the CEM-stage solver runs once (``DiagnosticsConfig.solver``:
 the paper's CEM 300 samples x 30 iterations, top 30 elites, or any sampling solver, cem, icem or
 mppi, the evaluation planned with) with a seed derived from (diagnostic seed, pair index). The latent
 costs the solver itself computed are compared with the real costs of rolling out the same candidates
@@ -60,7 +60,7 @@ def population(solver, round_: int) -> int:
 def stage_size(cfg: DiagnosticsConfig) -> int:
     """The paper's min(N, max(2E, 64)) with 64 = ``cfg.stage_candidates`` and N the smaller population
     of the random and mid rounds (a CEM's is ``samples`` in every round)."""
-    solver = cfg.cem_stage_solver
+    solver = cfg.solver
     n = min(population(solver, 0), population(solver, cfg.resolved_mid_iteration))
     return min(n, max(2 * solver.elites, cfg.stage_candidates))
 
@@ -71,7 +71,7 @@ def request_seed(seed: int, pair: int) -> int:
 
 def plan_requests_for(pairs: PairSet, cfg: DiagnosticsConfig, normalizer: ActionNormalizer,
                       first_pair: int = 0) -> list[PlanRequest]:
-    solver = cfg.cem_stage_solver
+    solver = cfg.solver
     snaps = (0, cfg.resolved_mid_iteration)
     return [PlanRequest(pairs.start.take([i]), pairs.goal.take([i]), request_seed(cfg.seed, first_pair + i), solver,
                         snaps, normalizer=normalizer)
@@ -100,7 +100,7 @@ def _stage_sets(plans: list[PlanResult], first_pair: int, cfg: DiagnosticsConfig
 def run_cem_stage(model: ModelAccess, real: RealWorld, normalizer: ActionNormalizer, pairs: PairSet,
                   cfg: DiagnosticsConfig, progress: Callable[[int], None] | None = None) -> CemRuns:
     """Plan every pair with the CEM-stage solver and score its random, mid and elite candidates in reality."""
-    k, elites = stage_size(cfg), cfg.cem_stage_solver.elites
+    k, elites = stage_size(cfg), cfg.solver.elites
     bounds = {"random": slice(0, k), "mid": slice(k, 2 * k), "elite": slice(2 * k, 2 * k + elites)}
 
     def submit_plan(sl: slice):
@@ -134,7 +134,7 @@ def run_cem_stage(model: ModelAccess, real: RealWorld, normalizer: ActionNormali
         plans_all.extend(plans)
         if progress:
             progress(sl.stop)
-    iterations = {"random": 0, "mid": cfg.resolved_mid_iteration, "elite": cfg.cem_stage_solver.rounds - 1}
+    iterations = {"random": 0, "mid": cfg.resolved_mid_iteration, "elite": cfg.solver.rounds - 1}
     return CemRuns(pairs, plans_all, iterations, {s: latent[:, b] for s, b in bounds.items()},
                    {name: {s: cost[:, b] for s, b in bounds.items()} for name, cost in real_cost.items()},
                    elite_states,
@@ -163,6 +163,6 @@ def cem_stage_result(runs: CemRuns, cfg: DiagnosticsConfig, real_cost: str = PAP
                                {name: costs[stage] for name, costs in runs.reference_costs.items()}, real[stage], cfg,
                                suffix=f"_{stage}")
     out.attrs.update(stages=list(STAGES), stage_iterations=runs.iterations, summary=summaries,
-                     solver=cfg.cem_stage_solver.to_dict(), stage_candidates=stage_size(cfg),
+                     solver=cfg.solver.to_dict(), stage_candidates=stage_size(cfg),
                      request_seeds=[request_seed(cfg.seed, i) for i in range(len(runs.pairs))])
     return out

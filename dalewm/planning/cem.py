@@ -22,6 +22,10 @@ Batch invariance: every request draws its noise from its own ``torch.Generator``
 seed (on the CPU, in float32, whatever the device), elites are chosen by a stable sort (ties go to
 the lower candidate index) and every step is row-wise, so a request's plan depends only on its
 seed and on the costs of its own candidates, never on which other requests share the batch.
+
+The sampling, scoring, elite selection and plan projection are the sampling kit that iCEM and MPPI
+share (``dalewm.planning.solver``); only the refit (mean and unbiased std of the elites) is CEM's own.
+NaN and +inf costs both rank last, ties among them by candidate index.
 """
 
 from __future__ import annotations
@@ -29,15 +33,12 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import torch
-from dalewm.planning.solver import CostFn, SolverResult, check_snapshot_rounds, goal_candidate, start_mean
+from dalewm.planning.solver import (CostFn, SolverResult, cheapest, check_snapshot_rounds, gaussian_noise,
+                                    goal_candidate, projected_plan, request_generators, sample_candidates, score,
+                                    start_mean)
 from dalewm.planning.solver_configs import CEMConfig
 
 __all__ = ["CEMConfig", "CostFn", "cem"]
-
-
-def _noise(generators: list[torch.Generator], shape: tuple[int, ...], device: torch.device) -> torch.Tensor:
-    eps = torch.stack([torch.randn(shape, generator=g, dtype=torch.float32) for g in generators])
-    return eps.to(device, non_blocking=True)
 
 
 def cem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: CEMConfig, *,
@@ -52,36 +53,25 @@ def cem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: CEMConfig, *,
     ``init_mean`` (R, H, block_dim) starts the proposal there instead of at 0 (a warm start);
     ``goal_block`` (R, block_dim) is the goal head's block of a goal start (``cfg.goal_start``).
     """
-    if len(seeds) == 0:
-        raise ValueError("cem needs at least one request")
+    generators = request_generators(seeds, "cem")
     device = torch.device(device)
     iters = set(check_snapshot_rounds(snapshot_iters, cfg.iterations))
-    r, s, e, h = len(seeds), cfg.samples, cfg.elites, cfg.horizon
-    generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
+    r, h = len(seeds), cfg.horizon
     goal = goal_candidate(cfg, goal_block, (r, h, block_dim), device)
     mean = start_mean(init_mean, (r, h, block_dim), device, goal)
     std = torch.full((r, h, block_dim), float(cfg.var_scale), dtype=torch.float32, device=device)
     snapshots: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
     elites = elite_costs = None
     for it in range(cfg.iterations):
-        candidates = mean[:, None] + std[:, None] * _noise(generators, (s, h, block_dim), device)
-        if cfg.keep_mean:
-            candidates[:, 0] = mean
-        if goal is not None:
-            candidates[:, -1] = goal
+        eps = gaussian_noise(generators, cfg.samples, h, block_dim, device)
+        candidates = sample_candidates(mean, std, eps, keep_mean=cfg.keep_mean, goal=goal)
         if project is not None:
             candidates = project(candidates)
-        costs = cost(candidates)
-        if tuple(costs.shape) != (r, s):
-            raise ValueError(f"cost returned shape {tuple(costs.shape)}, expected {(r, s)}")
-        costs = torch.nan_to_num(costs.detach(), nan=float("inf"))
+        costs = score(cost, candidates)
         if it in iters:
             snapshots[it] = (candidates.clone(), costs.clone())
-        order = torch.sort(costs, dim=1, stable=True).indices[:, :e]
-        elites = torch.take_along_dim(candidates, order[:, :, None, None], dim=1)
-        elite_costs = torch.take_along_dim(costs, order, dim=1)
+        elites, elite_costs = cheapest(candidates, costs, cfg.elites)
         mean = elites.mean(dim=1)
         std = elites.std(dim=1)
-    if project is not None:
-        mean = project(mean[:, None])[:, 0]
-    return SolverResult(plan=mean, elites=elites, elite_costs=elite_costs, snapshots=snapshots)
+    return SolverResult(plan=projected_plan(mean, project), elites=elites, elite_costs=elite_costs,
+                        snapshots=snapshots)

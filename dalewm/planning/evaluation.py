@@ -12,7 +12,8 @@ from __future__ import annotations
 from pydantic import Field, NonNegativeInt, model_validator
 
 from dalewm.config import Config
-from dalewm.planning.solver_configs import CEMConfig, SolverConfig
+from dalewm.planning.solver_configs import CEMConfig
+from dalewm.planning.solvers import SolverConfig
 
 BUDGET = 50  # raw steps per evaluation episode (the protocol's; dalewm.planning.mpc plays it)
 

@@ -27,7 +27,8 @@ from collections.abc import Callable, Sequence
 
 import torch
 from dalewm.planning.solver import (CostFn, SolverResult, cheapest, check_cost_shape, check_snapshot_rounds,
-                                    gaussian_noise, goal_candidate, ranked, start_mean)
+                                    gaussian_noise, goal_candidate, ranked, request_generators, sample_candidates,
+                                    start_mean)
 from dalewm.planning.solver_configs import GradientConfig
 
 
@@ -51,18 +52,14 @@ def gradient(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: GradientCo
     a goal start from ``goal_block`` (R, block_dim)). Snapshot rounds
     are 0..steps-1. TypeError when the cost's output does not require grad.
     """
-    if len(seeds) == 0:
-        raise ValueError("gradient needs at least one request")
+    generators = request_generators(seeds, "gradient")
     device = torch.device(device)
     iters = set(check_snapshot_rounds(snapshot_iters, cfg.steps))
     r, h = len(seeds), cfg.horizon
-    generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
     goal = goal_candidate(cfg, goal_block, (r, h, block_dim), device)
     mean = start_mean(init_mean, (r, h, block_dim), device, goal)
-    start = mean[:, None] + float(cfg.var_scale) * gaussian_noise(generators, cfg.restarts, h, block_dim, device)
-    start[:, 0] = mean
-    if goal is not None:
-        start[:, -1] = goal
+    eps = gaussian_noise(generators, cfg.restarts, h, block_dim, device)
+    start = sample_candidates(mean, float(cfg.var_scale), eps, keep_mean=True, goal=goal)
     if project is not None:
         start = project(start)
     candidates = start.detach().requires_grad_(True)

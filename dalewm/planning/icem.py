@@ -40,7 +40,7 @@ from collections.abc import Callable, Sequence
 
 import torch
 from dalewm.planning.solver import (CostFn, SolverResult, cheapest, check_snapshot_rounds, gaussian_noise,
-                                    goal_candidate, score, start_mean)
+                                    goal_candidate, request_generators, sample_candidates, score, start_mean)
 from dalewm.planning.solver_configs import ICEMConfig
 
 
@@ -58,12 +58,10 @@ def icem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: ICEMConfig, *,
     proposal (module doc). The plan is the cheapest candidate of the last iteration; snapshots hold
     copies of the populations of the asked iterations.
     """
-    if len(seeds) == 0:
-        raise ValueError("icem needs at least one request")
+    generators = request_generators(seeds, "icem")
     device = torch.device(device)
     iters = set(check_snapshot_rounds(snapshot_iters, cfg.iterations))
     r, h = len(seeds), cfg.horizon
-    generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
     goal = goal_candidate(cfg, goal_block, (r, h, block_dim), device)
     mean = start_mean(init_mean, (r, h, block_dim), device, goal)
     std = torch.full((r, h, block_dim), float(cfg.var_scale), dtype=torch.float32, device=device)
@@ -84,12 +82,7 @@ def icem(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: ICEMConfig, *,
     for it in range(cfg.iterations):
         fresh = cfg.population(it) - carried.shape[1]
         eps = gaussian_noise(generators, fresh, h, block_dim, device, cfg.noise_beta)
-        candidates = mean[:, None] + std[:, None] * eps
-        if cfg.keep_mean:
-            candidates[:, 0] = mean
-        if goal is not None:
-            candidates[:, -1] = goal
-        candidates = torch.cat([candidates, carried], dim=1)
+        candidates = torch.cat([sample_candidates(mean, std, eps, keep_mean=cfg.keep_mean, goal=goal), carried], dim=1)
         if project is not None:
             candidates = project(candidates)
         costs = score(cost, candidates)

@@ -39,7 +39,7 @@ from dalewm.data.normalization import ActionNormalizer
 from dalewm.observations import Observations
 from dalewm.planning.evaluation import BUDGET
 from dalewm.planning.requests import PlanRequest, PlanResult
-from dalewm.planning.solver_configs import SolverConfig
+from dalewm.planning.solvers import SolverConfig
 
 Planner = Callable[[Sequence[PlanRequest]], Sequence[PlanResult]]
 

@@ -30,7 +30,8 @@ from collections.abc import Callable, Sequence
 
 import torch
 from dalewm.planning.solver import (CostFn, SolverResult, cheapest, check_snapshot_rounds, gaussian_noise,
-                                    goal_candidate, score, start_mean)
+                                    goal_candidate, projected_plan, request_generators, sample_candidates, score,
+                                    start_mean)
 from dalewm.planning.solver_configs import MPPIConfig
 
 
@@ -45,22 +46,17 @@ def mppi(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: MPPIConfig, *,
     elites are the ``cfg.elites`` cheapest candidates of the last iteration; snapshots hold copies of the
     populations of the asked iterations (0-based).
     """
-    if len(seeds) == 0:
-        raise ValueError("mppi needs at least one request")
+    generators = request_generators(seeds, "mppi")
     device = torch.device(device)
     iters = set(check_snapshot_rounds(snapshot_iters, cfg.iterations))
     r, h = len(seeds), cfg.horizon
-    generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
     goal = goal_candidate(cfg, goal_block, (r, h, block_dim), device)
     mean = start_mean(init_mean, (r, h, block_dim), device, goal)
     snapshots: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
     candidates = costs = None
     for it in range(cfg.iterations):
-        candidates = mean[:, None] + cfg.noise_sigma * gaussian_noise(generators, cfg.samples, h, block_dim, device)
-        if cfg.keep_mean:
-            candidates[:, 0] = mean
-        if goal is not None:
-            candidates[:, -1] = goal
+        eps = gaussian_noise(generators, cfg.samples, h, block_dim, device)
+        candidates = sample_candidates(mean, cfg.noise_sigma, eps, keep_mean=cfg.keep_mean, goal=goal)
         if project is not None:
             candidates = project(candidates)
         costs = score(cost, candidates)
@@ -72,6 +68,4 @@ def mppi(cost: CostFn, seeds: Sequence[int], block_dim: int, cfg: MPPIConfig, *,
         weighted = (weights[:, :, None, None] * candidates).sum(dim=1)
         mean = torch.where(finite.any(dim=1)[:, None, None], weighted, mean)
     elites, elite_costs = cheapest(candidates, costs, cfg.elites)
-    if project is not None:
-        mean = project(mean[:, None])[:, 0]
-    return SolverResult(plan=mean, elites=elites, elite_costs=elite_costs, snapshots=snapshots)
+    return SolverResult(plan=projected_plan(mean, project), elites=elites, elite_costs=elite_costs, snapshots=snapshots)

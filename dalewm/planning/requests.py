@@ -15,7 +15,8 @@ import numpy as np
 
 from dalewm.data.normalization import ActionNormalizer
 from dalewm.observations import Observations
-from dalewm.planning.solver_configs import CEMConfig, SolverConfig
+from dalewm.planning.solver_configs import CEMConfig
+from dalewm.planning.solvers import SolverConfig
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,9 @@
 """What every planning solver shares: the cost it sees, the result it returns, the settings every solver
-has, and the population helpers of the sampling solvers.
+has, and the sampling kit of the population solvers (cem, icem, mppi; the gradient solver's restarts too):
+per-request generators (``request_generators``), unit noise (``gaussian_noise``), a population drawn around
+the mean with the mean and the goal plan in it (``sample_candidates``), scoring with NaN ranked last
+(``score``), the cheapest candidates by a stable sort (``cheapest``) and the projected plan
+(``projected_plan``). Each solver keeps only its own update of the proposal.
 
 A solver (``dalewm.planning.solvers`` lists them) is a function
 ``solve(cost, seeds, block_dim, cfg, *, snapshot_iters=(), device, project=None, init_mean=None,
@@ -132,6 +136,32 @@ def gaussian_noise(generators: list[torch.Generator], count: int, horizon: int, 
         colouring = _colouring(horizon, beta)
         white = [colouring @ eps for eps in white]
     return torch.stack(white).to(device, non_blocking=True)
+
+
+def request_generators(seeds: Sequence[int], solver: str) -> list[torch.Generator]:
+    """One CPU generator per request, seeded with its seed; ValueError for an empty batch."""
+    if len(seeds) == 0:
+        raise ValueError(f"{solver} needs at least one request")
+    return [torch.Generator().manual_seed(int(seed)) for seed in seeds]
+
+
+def sample_candidates(mean: torch.Tensor, std: torch.Tensor | float, eps: torch.Tensor, *, keep_mean: bool,
+                      goal: torch.Tensor | None) -> torch.Tensor:
+    """A round's drawn population (R, S, H, block_dim): mean + std * eps around the mean (R, H, block_dim),
+    with std (R, H, block_dim) or one number; its first candidate is the mean itself when ``keep_mean`` and
+    its last the goal plan when ``goal`` is given (a goal-head start), so both are scored every round."""
+    scale = std[:, None] if isinstance(std, torch.Tensor) else std
+    candidates = mean[:, None] + scale * eps
+    if keep_mean:
+        candidates[:, 0] = mean
+    if goal is not None:
+        candidates[:, -1] = goal
+    return candidates
+
+
+def projected_plan(plan: torch.Tensor, project: Callable[[torch.Tensor], torch.Tensor] | None) -> torch.Tensor:
+    """A plan (R, H, block_dim) that was never scored (a refit mean) on the executable set of ``project``."""
+    return plan if project is None else project(plan[:, None])[:, 0]
 
 
 def check_cost_shape(costs: torch.Tensor, candidates: torch.Tensor) -> None:

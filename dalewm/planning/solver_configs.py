@@ -1,20 +1,20 @@
 """The typed configuration of every planning solver, importable without torch: the settings all solvers
-share (``SolverSettings``), those of the sampling solvers (``PopulationSettings``), each solver's own
-config, and ``SolverConfig``, their tagged union (``{kind: icem, noise_beta: 3}`` in a sweep file validates
-as ``ICEMConfig``; a mapping without ``kind`` is the paper's CEM).
+share (``SolverSettings``), those of the sampling solvers (``PopulationSettings``) and each solver's own
+config. ``dalewm.planning.solvers`` registers each with its function and builds ``SolverConfig``, their
+tagged union.
 
 A config is what travels from a sweep file, a CLI flag or a job to the solver: the sweep schema, the
-orchestrator and the CLI read it here, and only the solver's own module (``dalewm.planning.cem``,
-``icem``, ``mppi``, ``gradient``; dispatched by ``dalewm.planning.solvers``) imports torch to run it.
+orchestrator and the CLI read it, and only the solver's own module (``dalewm.planning.cem``, ``icem``,
+``mppi``, ``gradient``; dispatched by ``dalewm.planning.solvers``) imports torch to run it.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Annotated, Literal
+from typing import Literal
 
-from pydantic import ConfigDict, Discriminator, Field, Tag, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from dalewm.config import Config
 
@@ -253,26 +253,3 @@ class GoalHeadConfig(SolverSettings):
     @property
     def candidates_per_plan(self) -> int:
         return 1
-
-
-def _kind(value) -> str:
-    """A configuration's solver: its ``kind``; a mapping without one is the paper's CEM."""
-    return value.get("kind", "cem") if isinstance(value, dict) else getattr(value, "kind", "cem")
-
-
-SolverConfig = Annotated[Annotated[CEMConfig, Tag("cem")] | Annotated[ICEMConfig, Tag("icem")]
-                         | Annotated[MPPIConfig, Tag("mppi")] | Annotated[GradientConfig, Tag("gradient")]
-                         | Annotated[GoalHeadConfig, Tag("goal_head")], Discriminator(_kind)]
-"""Any solver's configuration; ``kind`` says which (none: cem)."""
-
-
-CONFIGS: dict[str, type[SolverSettings]] = {"cem": CEMConfig, "icem": ICEMConfig, "mppi": MPPIConfig,
-                                           "gradient": GradientConfig, "goal_head": GoalHeadConfig}
-"""kind -> its configuration type (``dalewm.planning.solvers.SOLVERS`` pairs each with its function)."""
-
-DIFFERENTIABLE = frozenset({"gradient"})
-"""Solvers that need a differentiable cost (a learned model's, not a simulator's)."""
-
-
-def needs_gradient(cfg) -> bool:
-    return cfg.kind in DIFFERENTIABLE

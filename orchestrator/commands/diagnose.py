@@ -20,11 +20,13 @@ _RENAME = {"low_support_below": "--low-support"}
 
 
 def register(sub) -> None:
-    from dalewm.diagnostics.config import DIAGNOSTICS, SAMPLING_SOLVERS, DiagnosticsConfig
+    from dalewm.diagnostics.config import DIAGNOSTICS, DiagnosticsConfig
+    from dalewm.planning.solvers import configs
     from orchestrator.commands.config_flags import add_config_flags, add_solver_flags
-    from orchestrator.sweep import CEM_SHARED
 
-    p = sub.add_parser("diagnose", help="decision-metric diagnostics (Plan-Real, CEM-stage, probes, ...) of one model")
+    p = sub.add_parser("diagnose", help="decision-metric diagnostics (Plan-Real, CEM-stage, probes, ...) of one model",
+                       description="Diagnostics flags are the fields of dalewm.diagnostics.config.DiagnosticsConfig "
+                                   "and of its sampling solver's config (dalewm.planning.solver_configs).")
     model = p.add_mutually_exclusive_group(required=True)
     model.add_argument("--checkpoint", help="a trained checkpoint")
     model.add_argument("--model", choices=["oracle"], help="the simulator as the world model (validation)")
@@ -38,11 +40,9 @@ def register(sub) -> None:
                    help="shorthand for both --plan-real-pairs and --cem-pairs")
     add_config_flags(p.add_argument_group("sizes (dalewm.diagnostics.config.DiagnosticsConfig)"), DiagnosticsConfig,
                      rename=_RENAME)
-    add_solver_flags(p, SAMPLING_SOLVERS, prefix="solver_", skip=CEM_SHARED + ("receding_horizon", "goal_start"),
-                     default=None,
-                     help="the sampling solver cem_stage and elite_geometry plan with, of cem, icem, mppi (default: "
-                          "the paper's CEM); --samples, --iterations, --elites, --var-scale and --horizon are then "
-                          "its settings, the flags below the rest of them")
+    add_solver_flags(p, configs(sampling=True), prefix="solver_", skip=("receding_horizon", "goal_start"),
+                     help="the sampling solver cem_stage and elite_geometry plan with (default: cem, the paper's "
+                          "300 x 30); its settings are the flags below, and its --horizon is plan_real's too")
     p.add_argument("--workers", type=int, default=2, help="simulation workers")
     p.add_argument("--in-process", action="store_true", help="run without Ray (model and simulator in this process)")
     p.add_argument("--format", choices=["table", "json"], default="table")
@@ -50,9 +50,11 @@ def register(sub) -> None:
 
 
 def _config(args):
+    """The DiagnosticsConfig of the flags, with the --solver's config: one plan per pair, so its receding
+    horizon is its horizon."""
     from dalewm.diagnostics.config import DiagnosticsConfig
-    from orchestrator.commands.config_flags import config_from_flags, flag
-    from orchestrator.sweep import CEM_SHARED
+    from dalewm.planning.solvers import configs
+    from orchestrator.commands.config_flags import config_from_flags, solver_from_flags
 
     if args.workers < 1:
         raise InputError("--workers", str(args.workers), "must be at least 1")
@@ -61,35 +63,13 @@ def _config(args):
         if args.pairs < 1:
             raise InputError("--pairs", str(args.pairs), "must be at least 1")
         pairs = {name: args.pairs for name in ("plan_real_pairs", "cem_pairs") if getattr(args, name) is None}
-    if args.solver is None:
-        stray = sorted(k for k, v in vars(args).items() if k.startswith("solver_") and v is not None)
-        if stray:
-            name = stray[0].removeprefix("solver_")
-            raise InputError(flag(name), str(getattr(args, stray[0])), "a solver's setting: name the solver with "
-                                                                       "--solver (cem, icem, mppi)")
-        return config_from_flags(args, DiagnosticsConfig, rename=_RENAME, **pairs)
-    # the CEM sizes are the solver's now; the horizon stays the diagnostics' too (plan_real's candidates)
-    return config_from_flags(args, DiagnosticsConfig, rename=_RENAME,
-                             exclude=tuple(n for n in CEM_SHARED if n != "horizon"), solver=_solver(args), **pairs)
-
-
-def _solver(args):
-    """The --solver's config: its own flags, and the CEM sizes given (--samples, ...) as its settings; it
-    plans once per pair, so its receding horizon is its horizon."""
-    from dalewm.diagnostics.config import SAMPLING_SOLVERS
-    from orchestrator.commands.config_flags import flag, solver_from_flags
-    from orchestrator.sweep import CEM_SHARED
-
-    if args.solver not in SAMPLING_SOLVERS:
+    sampling = configs(sampling=True)
+    if args.solver not in sampling:
         raise InputError("--solver", args.solver, f"not a sampling solver; cem_stage ranks the populations of "
-                                                  f"{', '.join(SAMPLING_SOLVERS)}")
-    fields = SAMPLING_SOLVERS[args.solver].model_fields
-    sizes = {n: getattr(args, n) for n in CEM_SHARED if getattr(args, n) is not None}
-    foreign = [n for n in sizes if n not in fields]
-    if foreign:
-        raise InputError(flag(foreign[0]), str(sizes[foreign[0]]), f"not a setting of the {args.solver} solver")
-    horizon = sizes.get("horizon", fields["horizon"].default)
-    return solver_from_flags(args, SAMPLING_SOLVERS, prefix="solver_", **sizes, receding_horizon=horizon)
+                                                  f"{', '.join(sampling)}")
+    horizon = args.solver_horizon or sampling[args.solver].model_fields["horizon"].default
+    solver = solver_from_flags(args, sampling, prefix="solver_", receding_horizon=horizon)
+    return config_from_flags(args, DiagnosticsConfig, rename=_RENAME, solver=solver, **pairs)
 
 
 def validate(args):

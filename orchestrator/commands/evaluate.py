@@ -52,9 +52,9 @@ def register(sub) -> None:
 
 
 def _solver_configs() -> dict[str, type]:
-    from dalewm.planning.solver_configs import CONFIGS
+    from dalewm.planning.solvers import configs
 
-    return dict(CONFIGS)
+    return configs()
 
 
 def evaluation_config(args):
@@ -79,7 +79,7 @@ def validate(args):
     from dalewm.data.dataset import open_dataset, split_episodes
     from dalewm.envs import TASK_NAMES
     from dalewm.planning.model_spec import model_info
-    from dalewm.planning.solver_configs import needs_gradient
+    from dalewm.planning.solvers import needs_gradient
     from workers.evaluation import check_compatible
 
     if args.task not in TASK_NAMES:

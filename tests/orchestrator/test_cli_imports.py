@@ -1,6 +1,6 @@
 """Interactive commands answer at once: ``--help``, ``status``, ``query`` and ``compare`` import only what
-they use, never torch, Lightning or Ray (configs and schemas read without them), and the solver configs
-the CLI reads are the ones the solvers run. Each command runs in a fresh interpreter, which then lists
+they use, never torch, Lightning or Ray (configs, schemas and the solver registry read without them), and
+the registry pairs each solver's config with its function. Each command runs in a fresh interpreter, which then lists
 the heavy modules it loaded."""
 
 from __future__ import annotations
@@ -45,8 +45,15 @@ def test_interactive_commands_load_no_torch_lightning_or_ray(argv, store):
     assert out["heavy"] == [], f"orchestrator {' '.join(argv[:1])} imported {out['heavy']}"
 
 
-def test_the_solver_configs_are_the_ones_the_solvers_run():
-    from dalewm.planning import solver_configs, solvers
+def test_the_solver_registry_names_each_config_and_function_by_its_kind():
+    """One registry: each kind's config carries that kind, its function is the solver of that name, and the
+    sampling solvers (what cem_stage ranks) are those whose config is a population's."""
+    from dalewm.planning import solvers
+    from dalewm.planning.solver_configs import PopulationSettings
 
-    assert {kind: config for kind, (config, _) in solvers.SOLVERS.items()} == solver_configs.CONFIGS
-    assert solvers.SolverConfig is solver_configs.SolverConfig
+    for kind, solver in solvers.SOLVERS.items():
+        assert solver.config.model_fields["kind"].default == kind
+        assert solver.function.__name__ in (kind, f"{kind}_control")
+    assert list(solvers.configs(sampling=True)) == ["cem", "icem", "mppi"]
+    assert all(issubclass(c, PopulationSettings) for c in solvers.configs(sampling=True).values())
+    assert [k for k, s in solvers.SOLVERS.items() if s.differentiable] == ["gradient"]

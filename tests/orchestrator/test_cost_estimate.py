@@ -169,7 +169,7 @@ def test_the_paper_set_is_five_files_with_the_papers_protocol():
             d = sweep.diagnostics_config()
             assert (d.plan_real_pairs, d.candidates, d.cem_pairs, d.stage_candidates, d.disp_max_transitions) == \
                 (30, 64, 15, 64, 38400)
-            assert d.cem_stage_solver.candidates_per_plan == 300 * 30 and d.resolved_mid_iteration == 15
+            assert d.solver.candidates_per_plan == 300 * 30 and d.resolved_mid_iteration == 15
             assert len(sweep.diagnostics.run) == 7, path.name
         else:
             assert (sweep.train.epochs, sweep.train.schedule_epochs, sweep.train.checkpoints) == (10, 100, "all")

@@ -8,6 +8,7 @@ import re
 import pytest
 
 from dalewm.data.dataset import split_episodes
+from dalewm.errors import InputError
 from orchestrator.cli import main
 
 SMALL = ["--pairs", "3", "--candidates", "8", "--samples", "24", "--iterations", "3", "--elites", "4"]
@@ -129,8 +130,8 @@ def test_the_sigma_flag_diagnoses_the_noisy_oracle(tiny_tworoom, no_ray, capsys)
 
 
 def test_the_solver_flag_picks_the_cem_stage_solver(tiny_tworoom, no_ray, capsys):
-    """--samples, --iterations, --elites and --horizon become the named solver's settings (its receding
-    horizon its horizon: one plan per pair); --solver cem with them is the default's CEM."""
+    """--solver names the CEM-stage solver (default cem), --samples, --iterations, --elites and --horizon are
+    its settings, its receding horizon its horizon (one plan per pair), and a setting it lacks is refused."""
     from dalewm.planning.cem import CEMConfig
     from dalewm.planning.icem import ICEMConfig
     from orchestrator.cli import build_parser
@@ -142,13 +143,16 @@ def test_the_solver_flag_picks_the_cem_stage_solver(tiny_tworoom, no_ray, capsys
         return _config(build_parser().parse_args([*base, *flags]))
 
     default = config()
-    assert default.solver is None
-    assert config("--solver", "cem").cem_stage_solver == default.cem_stage_solver == CEMConfig(
-        samples=24, iterations=3, elites=4, receding_horizon=5)
+    assert config("--solver", "cem") == default
+    assert default.solver == CEMConfig(samples=24, iterations=3, elites=4, receding_horizon=5)
     icem = config("--solver", "icem", "--noise-beta", "2", "--horizon", "4")
     assert icem.solver == ICEMConfig(samples=24, iterations=3, elites=4, noise_beta=2.0, horizon=4, receding_horizon=4)
-    assert icem.horizon == 4 and icem.samples == default.model_fields["samples"].default  # its own sizes
-    assert icem.resolved_mid_iteration == 1
+    assert icem.horizon == 4 and icem.resolved_mid_iteration == 1       # plan_real's candidates: 4 blocks too
+    for flags, where in [(("--solver", "mppi", "--var-scale", "2"), "--var-scale"),
+                         (("--solver", "gradient"), "--solver"), (("--noise-beta", "2"), "--noise-beta")]:
+        with pytest.raises(InputError) as info:
+            config(*flags)
+        assert info.value.where == where
     # and it runs: the oracle ranks every population of the solver perfectly
     assert main([*base, "--which", "cem_stage", "--in-process", "--format", "json", "--solver", "mppi"]) == 0
     out = json.loads(capsys.readouterr().out)["cem_stage"]

@@ -1,6 +1,7 @@
-"""Grids of solvers: sweep validation and expansion (one job per solver, ids of single-solver sweeps
-unchanged), the CEM-stage diagnostics' solver, solver labels as a query coordinate, ``compare`` per
-solver and against a baseline solver, the report's solver table, and the shipped planners sweeps."""
+"""Grids of solvers: sweep validation and expansion (one job per solver, a single-solver sweep's jobs those
+of its one-entry grid), the CEM-stage diagnostics' solver (and its older stored form), solver labels as a
+query coordinate, ``compare`` per solver and against a baseline solver, the report's solver table, and the
+shipped planners sweeps."""
 
 from __future__ import annotations
 
@@ -48,8 +49,9 @@ def test_a_single_solver_and_a_one_entry_grid_make_the_same_jobs():
     for job in one.of_kind("evaluate"):  # one solver: no solver in the label, only the planners name one
         assert job.label.endswith("evaluate")
         assert (job.config.solver is None) == (job.config.reference in ("greedy", "random"))
-    for job in one.of_kind("diagnose"):
-        assert "solver" not in job.config.to_dict()["diagnostics"]  # a CEM's diagnose jobs keep their ids
+    for job in one.of_kind("diagnose"):  # the evaluation's CEM is the CEM-stage solver, with no label
+        assert job.config.diagnostics.solver == CEMConfig(**BASE["evaluate"]["solver"])
+        assert job.label.endswith("diagnose")
 
 
 def test_a_grid_evaluates_each_model_with_every_solver_that_can_plan_it():
@@ -67,10 +69,10 @@ def test_a_grid_evaluates_each_model_with_every_solver_that_can_plan_it():
     # one diagnose job per sampling solver; the first also runs the diagnostics that use no solver
     for train_id, variant in trains.items():
         jobs = [j for j in graph.of_kind("diagnose") if j.config.train == train_id]
-        kinds = [j.config.diagnostics.cem_stage_solver.kind for j in jobs]
+        kinds = [j.config.diagnostics.solver.kind for j in jobs]
         assert kinds == (["cem", "icem", "mppi"] + (["cem"] if variant == "dalewm" else []))
         assert [j.config.run for j in jobs] == [["plan_real", "cem_stage"]] + [["cem_stage"]] * (len(jobs) - 1)
-        assert jobs[0].config.diagnostics.solver is None  # the plain CEM: today's flat sizes, today's id
+        assert jobs[0].config.diagnostics.solver == CEMConfig(**CEM)  # the evaluation's CEM, planning once per pair
         assert jobs[1].config.diagnostics.solver == ICEMConfig(**{**CEM, "samples": 20})
         if variant == "dalewm":
             assert jobs[-1].config.diagnostics.solver.goal_start
@@ -96,42 +98,52 @@ def test_bad_solver_grids_are_one_error_naming_the_entry(evaluate, field, reason
     assert "\n" not in str(info.value)
 
 
-def test_a_grid_entry_that_plans_nothing_and_cem_stage_sizes_a_solver_lacks_are_refused():
+def test_a_grid_entry_that_plans_nothing_and_a_diagnostics_solver_that_cannot_plan_are_refused():
     with pytest.raises(InputError, match=r"evaluate.solver\[1\]: plans nothing in this sweep: goal_start"):
         _parse({**GRID_SWEEP, "variants": {"lewm": {}},
                 "evaluate": {"episodes": 2, "seeds": [0], "solver": [CEM, {**CEM, "goal_start": True}]}})
-    with pytest.raises(InputError, match="diagnostics.var_scale: cem_stage plans with evaluate.solver's mppi, which "
-                                         "has no var_scale"):
-        _parse({**GRID_SWEEP, "diagnostics": {**GRID_SWEEP["diagnostics"], "var_scale": 2.0}})
     with pytest.raises(InputError, match="diagnostics.solver: cannot plan variant lewm"):
         _parse({**GRID_SWEEP, "diagnostics": {**GRID_SWEEP["diagnostics"],
                                               "solver": {"kind": "icem", "goal_start": True}}})
+    with pytest.raises(InputError, match="diagnostics.solver: unknown kind 'gradient'"):   # it samples nothing
+        _parse({**GRID_SWEEP, "diagnostics": {**GRID_SWEEP["diagnostics"], "solver": {"kind": "gradient"}}})
+    with pytest.raises(InputError, match="diagnostics.var_scale: unknown key"):   # sizes are the solver's own
+        _parse({**GRID_SWEEP, "diagnostics": {**GRID_SWEEP["diagnostics"], "var_scale": 2.0}})
 
 
-def test_the_diagnostics_sizes_override_each_sampling_solver_and_a_named_solver_wins():
-    sweep = _parse({**GRID_SWEEP, "diagnostics": {**GRID_SWEEP["diagnostics"], "iterations": 4}})
-    configs = sweep.diagnose_configs({"beta": 0.0})
-    assert [c.cem_stage_solver.iterations for c in configs] == [4, 4, 4]
-    assert configs[0].solver is None and configs[0].iterations == 4 and configs[0].samples == 16
+def test_the_cem_stage_plans_with_each_sampling_solver_of_the_grid_or_the_named_one():
+    configs = _parse(GRID_SWEEP).diagnose_configs({"beta": 0.0})
+    assert [c.solver for c in configs] == [CEMConfig(**CEM), ICEMConfig(**{**CEM, "samples": 20}), MPPIConfig(**CEM)]
     own = _parse({**GRID_SWEEP, "diagnostics": {**GRID_SWEEP["diagnostics"], "solver": {"kind": "mppi", **CEM}}})
     (only,) = own.diagnose_configs({"beta": 0.1})
     assert only.solver == MPPIConfig(**CEM)
     no_stage = _parse({**GRID_SWEEP, "diagnostics": {**GRID_SWEEP["diagnostics"], "run": ["plan_real"]}})
-    (flat,) = no_stage.diagnose_configs({"beta": 0.1})
-    assert flat.solver is None and (flat.samples, flat.iterations, flat.elites) == (16, 2, 4)  # as before grids
+    (first,) = no_stage.diagnose_configs({"beta": 0.1})
+    assert first.solver == CEMConfig(**CEM) and first.horizon == 5   # plan_real's candidates: its horizon
+    # one plan per pair: the diagnostics' solver executes its whole horizon whatever the evaluation's stride
+    stride = _parse({**GRID_SWEEP, "evaluate": {"episodes": 2, "seeds": [0], "solver": {**CEM, "receding_horizon": 2}}})
+    assert stride.diagnose_configs({"beta": 0.0})[0].solver == CEMConfig(**CEM)
 
 
-def test_a_diagnostics_solver_replaces_the_flat_cem_sizes_and_stays_out_of_old_ids():
-    assert "solver" not in DiagnosticsConfig().to_dict()
+def test_the_stored_diagnostics_hold_one_solver_and_older_stores_read_as_their_cem():
+    from orchestrator.query import _stage_solver_dict
+
     icem = DiagnosticsConfig(solver=ICEMConfig(samples=80, iterations=6, elites=8))
     assert icem.to_dict()["solver"]["kind"] == "icem" and icem.resolved_mid_iteration == 3
     assert DiagnosticsConfig.model_validate(icem.to_dict()) == icem
-    flat = DiagnosticsConfig(samples=32, iterations=4, elites=6)
-    assert flat.cem_stage_solver == CEMConfig(samples=32, iterations=4, elites=6)
-    with pytest.raises(ValueError, match="samples: sizes the CEM used when solver is None"):
-        DiagnosticsConfig(samples=32, solver=MPPIConfig())
+    assert DiagnosticsConfig().to_dict()["solver"] == CEMConfig().to_dict()
+    assert not {"samples", "iterations", "elites", "var_scale", "horizon"} & set(DiagnosticsConfig().to_dict())
     with pytest.raises(ValueError, match=r"mid_iteration must be in \[0, 6\)"):
         DiagnosticsConfig(solver=ICEMConfig(samples=80, iterations=6, elites=8), mid_iteration=6)
+    # a store written before: flat CEM sizes, and a solver only where it was not that CEM
+    current = DiagnosticsConfig(solver=CEMConfig(samples=32, iterations=4, elites=6, horizon=3, receding_horizon=3))
+    older = {k: v for k, v in current.to_dict().items() if k != "solver"}
+    older.update(samples=32, iterations=4, elites=6, var_scale=1.0, horizon=3)
+    assert _stage_solver_dict(older) == _stage_solver_dict(current.to_dict()) == current.solver.to_dict()
+    older_icem = {**older, "samples": 300, "iterations": 30, "elites": 30, "horizon": 5,
+                  "solver": icem.solver.to_dict()}
+    assert _stage_solver_dict(older_icem) == icem.solver.to_dict()
+    assert _stage_solver_dict({"solver": {"kind": "annealing"}}) is None   # another version's: no solver column
 
 
 def test_solver_labels_name_what_tells_the_solvers_apart():
@@ -213,7 +225,7 @@ def fill_grid(store_dir) -> ResultStore:
             return [_success(job, 0.4 + SOLVER_EFFECT[kind] + 0.1 * (owner == "dalewm"), kind, owner, seed)]
         if job.kind == "diagnose":
             t = by[job.config.train]
-            kind = job.config.diagnostics.cem_stage_solver.kind
+            kind = job.config.diagnostics.solver.kind
             return ([plan_real_stage(job, t)] if "plan_real" in job.config.run else []) + [_cem_stage(kind, t)]
         return []
 

@@ -62,5 +62,5 @@ def test_the_goal_head_control_is_a_solver_of_the_grid_beside_the_goal_started_c
     assert control.label.endswith("evaluate goal_head")
     # it scores no population: no CEM-stage diagnosis runs with it
     diagnosed = expand(parse_sweep({**data, "diagnostics": {"run": ["cem_stage"], "cem_pairs": 3}}, "g.yaml"))
-    stage_solvers = [j.config.diagnostics.cem_stage_solver.kind for j in diagnosed.of_kind("diagnose")]
+    stage_solvers = [j.config.diagnostics.solver.kind for j in diagnosed.of_kind("diagnose")]
     assert stage_solvers and set(stage_solvers) == {"cem"}

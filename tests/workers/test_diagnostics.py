@@ -9,10 +9,12 @@ import ray
 from dalewm.data.dataset import split_episodes
 from dalewm.diagnostics.config import DIAGNOSTICS, DiagnosticsConfig
 from dalewm.diagnostics.runner import run_local_spec
+from dalewm.planning.solver_configs import CEMConfig
 from workers.diagnostics import run_diagnostics, start_sim_workers
 from workers.model_server import start_model_server
 
-SMALL = DiagnosticsConfig(plan_real_pairs=4, candidates=16, cem_pairs=3, samples=32, iterations=4, elites=6,
+SMALL = DiagnosticsConfig(plan_real_pairs=4, candidates=16, cem_pairs=3,
+                          solver=CEMConfig(samples=32, iterations=4, elites=6),
                           stage_candidates=12, pairs_per_call=2)
 
 
@@ -52,7 +54,8 @@ def test_pusht_real_costs_through_ray_are_the_in_process_ones(ray_session, tiny_
     """Plan-Real, CEM-stage and margin against every PushT real cost, and the agent-only ceiling beside them,
     from simulation-worker rollouts."""
     spec = {"kind": "oracle", "task": "pusht", "dataset": str(tiny_pusht.path)}
-    cfg = DiagnosticsConfig(plan_real_pairs=3, candidates=12, cem_pairs=2, samples=24, iterations=3, elites=4,
+    cfg = DiagnosticsConfig(plan_real_pairs=3, candidates=12, cem_pairs=2,
+                            solver=CEMConfig(samples=24, iterations=3, elites=4),
                             stage_candidates=8)
     which = ["plan_real", "cem_stage", "margin"]
     local = run_local_spec(which, spec, tiny_pusht, cfg)

@@ -18,8 +18,10 @@ from dalewm.data.dataset import split_episodes
 from dalewm.diagnostics.config import DiagnosticsConfig
 from dalewm.diagnostics.runner import Subject, run_local, run_local_spec
 from dalewm.envs import make
+from dalewm.planning.solver_configs import CEMConfig
 
-SMALL = DiagnosticsConfig(plan_real_pairs=6, candidates=32, cem_pairs=4, samples=48, iterations=6, elites=8,
+SMALL = DiagnosticsConfig(plan_real_pairs=6, candidates=32, cem_pairs=4,
+                          solver=CEMConfig(samples=48, iterations=6, elites=8),
                           stage_candidates=16)
 ORACLE_REAL_COST = {"tworoom": "paper", "pusht": "pose"}   # the real cost each oracle plans on
 

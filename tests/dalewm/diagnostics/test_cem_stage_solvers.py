@@ -1,5 +1,5 @@
-"""CEM-stage Spearman with every sampling solver: the paper's CEM given by the flat sizes or as a solver
-gives the same numbers, and iCEM and MPPI are ranked along their own paths (round 0, mid, last elites)."""
+"""CEM-stage Spearman with every sampling solver: the diagnostics' one solver config (the paper's CEM, iCEM
+or MPPI) is ranked along its own path (round 0, mid, last elites)."""
 
 from __future__ import annotations
 
@@ -14,33 +14,22 @@ from dalewm.planning.icem import ICEMConfig
 from dalewm.planning.mppi import MPPIConfig
 
 SIZES = {"cem_pairs": 3, "stage_candidates": 8}
-FLAT = DiagnosticsConfig(samples=24, iterations=4, elites=4, horizon=5, **SIZES)
 
 
 def _oracle(ds) -> dict:
     return {"kind": "oracle", "task": "tworoom", "dataset": str(ds.path)}
 
 
-def test_the_flat_cem_and_the_same_cem_as_a_solver_give_identical_numbers(tiny_tworoom):
-    as_solver = DiagnosticsConfig(solver=CEMConfig(samples=24, iterations=4, elites=4, horizon=5), **SIZES)
-    assert as_solver.cem_stage_solver == FLAT.cem_stage_solver
-    a = run_local_spec(["cem_stage"], _oracle(tiny_tworoom), tiny_tworoom, FLAT)["cem_stage"]
-    b = run_local_spec(["cem_stage"], _oracle(tiny_tworoom), tiny_tworoom, as_solver)["cem_stage"]
-    assert a.arrays.keys() == b.arrays.keys()
-    for name, (_, values) in a.arrays.items():
-        np.testing.assert_array_equal(values, b.arrays[name][1], err_msg=name)
-    assert a.attrs["solver"] == b.attrs["solver"] == FLAT.cem_stage_solver.to_dict()
-
-
-@pytest.mark.parametrize("solver", [ICEMConfig(samples=30, iterations=4, elites=4),
+@pytest.mark.parametrize("solver", [CEMConfig(samples=24, iterations=4, elites=4),
+                                    ICEMConfig(samples=30, iterations=4, elites=4),
                                     MPPIConfig(samples=24, iterations=4, elites=4, temperature=0.5)],
-                         ids=["icem", "mppi"])
+                         ids=["cem", "icem", "mppi"])
 def test_every_sampling_solver_is_ranked_along_its_own_path(tiny_tworoom, solver):
     cfg = DiagnosticsConfig(solver=solver, **SIZES)
     k = stage_size(cfg)
     assert k == min(population(solver, 0), population(solver, 2), max(2 * solver.elites, 8))
     res = run_local_spec(["cem_stage"], _oracle(tiny_tworoom), tiny_tworoom, cfg)["cem_stage"]
-    assert res.attrs["solver"]["kind"] == solver.kind
+    assert res.attrs["solver"] == solver.to_dict()
     assert res.attrs["stage_iterations"] == {"random": 0, "mid": 2, "elite": 3}
     assert res.arrays["latent_cost_mid"][1].shape == (3, k)
     assert res.arrays["latent_cost_elite"][1].shape == (3, solver.elites)

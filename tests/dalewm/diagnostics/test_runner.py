@@ -13,8 +13,10 @@ from dalewm.diagnostics.runner import check_which, run_local_spec, subject_for
 from dalewm.envs import make
 from dalewm.errors import InputError
 from dalewm.planning.model_spec import ModelInfo
+from dalewm.planning.solver_configs import CEMConfig
 
-SMALL = DiagnosticsConfig(plan_real_pairs=4, candidates=16, cem_pairs=3, samples=32, iterations=4, elites=6,
+SMALL = DiagnosticsConfig(plan_real_pairs=4, candidates=16, cem_pairs=3,
+                          solver=CEMConfig(samples=32, iterations=4, elites=6),
                           stage_candidates=12)
 
 SPEC_METRICS = {

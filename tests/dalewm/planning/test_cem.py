@@ -1,4 +1,5 @@
-"""The batched CEM solver on known costs: optimum, per-request seeding, batch invariance, snapshots."""
+"""The batched CEM solver on known costs: optimum, per-request seeding, batch invariance, snapshots, and bit
+equality with a plain reference CEM (the solver runs on the sampling kit it shares with iCEM and MPPI)."""
 
 from __future__ import annotations
 
@@ -98,3 +99,61 @@ def test_bad_calls_are_refused():
         cem(lambda c: c.sum(-1), [0], 2, cfg)
     with pytest.raises(ValueError, match="at least one"):
         cem(lambda c: c.sum((-1, -2)), [], 2, cfg)
+
+
+def reference_cem(cost, seeds, block_dim, cfg, snapshot_iters=(), project=None, init_mean=None, goal_block=None):
+    """The paper's CEM written out plainly, one request's generator each: (plan, elites, elite costs, snapshots)."""
+    r, s, e, h = len(seeds), cfg.samples, cfg.elites, cfg.horizon
+    generators = [torch.Generator().manual_seed(seed) for seed in seeds]
+    goal = None if goal_block is None else goal_block[:, None, :].expand(-1, h, -1).contiguous()
+    if init_mean is not None:
+        mean = init_mean.clone()
+    else:
+        mean = goal.clone() if goal is not None else torch.zeros(r, h, block_dim)
+    std = torch.full((r, h, block_dim), float(cfg.var_scale))
+    snapshots = {}
+    for it in range(cfg.iterations):
+        eps = torch.stack([torch.randn((s, h, block_dim), generator=g, dtype=torch.float32) for g in generators])
+        candidates = mean[:, None] + std[:, None] * eps
+        if cfg.keep_mean:
+            candidates[:, 0] = mean
+        if goal is not None:
+            candidates[:, -1] = goal
+        if project is not None:
+            candidates = project(candidates)
+        costs = torch.nan_to_num(cost(candidates), nan=float("inf"))
+        if it in snapshot_iters:
+            snapshots[it] = (candidates.clone(), costs.clone())
+        order = torch.sort(costs, dim=1, stable=True).indices[:, :e]
+        elites = torch.take_along_dim(candidates, order[:, :, None, None], dim=1)
+        elite_costs = torch.take_along_dim(costs, order, dim=1)
+        mean, std = elites.mean(dim=1), elites.std(dim=1)
+    if project is not None:
+        mean = project(mean[:, None])[:, 0]
+    return mean, elites, elite_costs, snapshots
+
+
+def _half_nan(targets):
+    """The quadratic, NaN wherever a candidate's first entry exceeds 0.5 (so NaN costs reach the elite cut)."""
+    return lambda c: torch.where(c[..., 0, 0] > 0.5, torch.nan, quadratic(targets)(c))
+
+
+@pytest.mark.parametrize("case", ["plain", "nan", "projected", "warm", "goal", "no_mean"])
+def test_plans_are_bit_identical_to_a_plain_reference_cem(case):
+    cfg = CEMConfig(samples=30, iterations=5, elites=5, horizon=4, receding_horizon=4,
+                    keep_mean=case != "no_mean", goal_start=case == "goal", var_scale=0.8)
+    gen = torch.Generator().manual_seed(2)
+    targets = torch.randn(3, 4, 6, generator=gen)
+    kwargs = {"project": (lambda c: c.clamp(-0.7, 0.7)) if case in ("projected", "goal") else None,
+              "init_mean": torch.randn(3, 4, 6, generator=gen) if case == "warm" else None,
+              "goal_block": torch.linspace(-0.6, 0.6, 18).reshape(3, 6) if case == "goal" else None}
+    cost = _half_nan(targets) if case == "nan" else quadratic(targets)
+    out = cem(cost, [4, 5, 6], 6, cfg, snapshot_iters=(0, 2, 4), **kwargs)
+    plan, elites, elite_costs, snapshots = reference_cem(cost, [4, 5, 6], 6, cfg, (0, 2, 4), **kwargs)
+    assert torch.equal(out.plan, plan) and torch.equal(out.elites, elites)
+    assert torch.equal(out.elite_costs, elite_costs)
+    assert sorted(out.snapshots) == sorted(snapshots)
+    for it, (cands, costs) in snapshots.items():
+        assert torch.equal(out.snapshots[it][0], cands) and torch.equal(out.snapshots[it][1], costs)
+    if case == "nan":  # the NaN candidates did reach the population, and never the elites
+        assert torch.isinf(out.snapshots[0][1]).any() and torch.isfinite(out.elite_costs).all()
