@@ -7,8 +7,10 @@ clipping 1.0, linear warm-up + cosine per step, bf16 mixed precision on GPU and 
 
 ``out`` receives ``train_config.json`` at the start, ``epoch_NNN.ckpt`` and a ``losses.csv`` row after
 every epoch (through Lightning's logger interface; with ``logger="tensorboard"`` the same rows also go
-to TensorBoard event files under ``out/tensorboard``), and ``train_result.json`` only when all epochs
-finished: its presence tells a finished job from an interrupted one (``read_train_result``).
+to TensorBoard event files under ``out/tensorboard``), ``resume.ckpt`` every ``resume_every_steps``
+steps and at epoch ends (``dalewm.training.resume``: a rerun of the same configuration continues from
+it), and ``train_result.json`` only when all epochs finished: its presence tells a finished job from an
+interrupted one (``read_train_result``).
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ from dalewm.training.module import NonFiniteLossError, WorldModelModule
 from dalewm.training.batchnorm import BatchNormRecalibration
 from dalewm.training.progress import ProgressReports, StderrProgressBar
 from dalewm.training.recorder import CSV_NAME, TENSORBOARD_DIR, EpochRecorder, check_logger, epoch_loggers
+from dalewm.training.resume import RESUME_NAME, SaveResumeState, resume_state
 from dalewm.version import code_version
 
 RESULT_NAME = "train_result.json"
@@ -128,7 +131,8 @@ def _write_json(path: Path, payload: dict) -> None:
 
 def _run_files(out: Path) -> list[Path]:
     """The files and folders a training run writes into ``out`` (nothing else there is touched)."""
-    return [p for p in out.glob("*") if p.name in (RESULT_NAME, CONFIG_NAME, CSV_NAME, TENSORBOARD_DIR)
+    return [p for p in out.glob("*") if p.name in (RESULT_NAME, CONFIG_NAME, CSV_NAME, TENSORBOARD_DIR, RESUME_NAME,
+                                                    f".{RESUME_NAME}.tmp")
             or (p.name.startswith("epoch_") and p.suffix == ".ckpt")] if out.is_dir() else []
 
 
@@ -140,19 +144,28 @@ def _remove(paths: list[Path]) -> None:
             p.unlink(missing_ok=True)
 
 
-def _prepare_out(cfg: TrainConfig) -> Path:
+def _prepare_out(cfg: TrainConfig) -> tuple[Path, Path | None]:
+    """``out`` ready for the run, and the resumable state it continues from (None: from step 0). An
+    interrupted run of the same configuration is resumed unless ``resume`` is off; anything else in
+    ``out`` is replaced only with ``overwrite``."""
     out = Path(cfg.out)
     if out.exists() and not out.is_dir():
         raise InputError(str(out), "out", "exists and is not a directory")
+    finished = (out / RESULT_NAME).exists()
+    state = resume_state(out, cfg, CONFIG_NAME) if cfg.resume and not finished else None
+    if state is not None:
+        if not os.access(out, os.W_OK):
+            raise InputError(str(out), "out", "directory is not writable")
+        return out, state
     ours = _run_files(out)
     if ours and not cfg.overwrite:
-        state = "a finished" if (out / RESULT_NAME).exists() else "an interrupted"
-        raise InputError(str(out), "out", f"already holds {state} training run (set overwrite to replace it)")
+        kind = "a finished" if finished else "an interrupted"
+        raise InputError(str(out), "out", f"already holds {kind} training run (set overwrite to replace it)")
     _remove(ours)
     out.mkdir(parents=True, exist_ok=True)
     if not os.access(out, os.W_OK):
         raise InputError(str(out), "out", "directory is not writable")
-    return out
+    return out, None
 
 
 def _device_and_precision(cfg: TrainConfig) -> tuple[str, str]:
@@ -206,12 +219,12 @@ def fit(cfg: TrainConfig, on_epoch: Callable[[dict], None] | None = None,
     """Train ``cfg.variant`` on ``cfg.dataset``; ``on_epoch(row)`` is called with each epoch's summary row,
     ``on_progress({epoch, epochs, step, steps, loss})`` every few seconds (``ProgressReports``)."""
     inputs = _check_inputs(cfg)
-    out = _prepare_out(cfg)  # only now, after every input check, is anything in ``out`` replaced
+    out, state = _prepare_out(cfg)  # only now, after every input check, is anything in ``out`` replaced
     threads = torch.get_num_threads()
     if cfg.threads is not None:
         torch.set_num_threads(cfg.threads)
     try:
-        return _train(cfg, inputs, out, on_epoch, on_progress)
+        return _train(cfg, inputs, out, state, on_epoch, on_progress)
     except InputError:
         # bad input found mid-run (a corrupt chunk met by the loader): no half-made run may block the rerun
         _remove(_run_files(out))
@@ -220,8 +233,8 @@ def fit(cfg: TrainConfig, on_epoch: Callable[[dict], None] | None = None,
         torch.set_num_threads(threads)
 
 
-def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, on_epoch: Callable[[dict], None] | None,
-           on_progress: Callable[[dict], None] | None) -> TrainResult:
+def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, state: Path | None,
+           on_epoch: Callable[[dict], None] | None, on_progress: Callable[[dict], None] | None) -> TrainResult:
     import lightning as L
 
     ds, split, stats, model = inputs.ds, inputs.split, inputs.stats, inputs.model
@@ -256,6 +269,8 @@ def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, on_epoch: Callable[[dic
 
     columns = list(module.terms) + (["val_loss_pred", "val_clips"] if val_clips is not None else [])
     recorder = EpochRecorder(columns, save, on_epoch)
+    if state is not None:   # the finished epochs' rows, for losses.csv before Lightning restores the rest
+        recorder.load_state_dict(_recorder_state(state))
     recalibration = [BatchNormRecalibration(loader.dataset, mcfg.batch_size, cfg.bn_recalibration_batches,
                                             stream_seed(cfg.seed, "data"))] if cfg.bn_recalibration_batches else []
     torch.manual_seed(stream_seed(cfg.seed, "dropout"))  # the only draws from the global stream: dropout masks
@@ -268,18 +283,27 @@ def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, on_epoch: Callable[[dic
             accelerator="gpu" if device == "cuda" else "cpu", devices=1, precision=precision, max_epochs=cfg.epochs,
             limit_train_batches=steps_per_epoch, limit_val_batches=cfg.max_val_steps or 1.0, num_sanity_val_steps=0,
             gradient_clip_val=mcfg.grad_clip, gradient_clip_algorithm="norm",
-            logger=epoch_loggers(out, recorder.columns, cfg.logger),
+            logger=epoch_loggers(out, recorder.columns, cfg.logger, recorder.rows),
             enable_checkpointing=False, enable_model_summary=False, enable_progress_bar=cfg.progress,
             use_distributed_sampler=False,
             callbacks=([StderrProgressBar()] if cfg.progress else []) + recalibration
-            + [recorder] + ([ProgressReports(on_progress)] if on_progress else []),
+            + [recorder] + ([ProgressReports(on_progress)] if on_progress else [])
+            + [SaveResumeState(out, cfg.resume_interval())],
         )
-        trainer.fit(module, loader, val_loader(val_clips, mcfg.batch_size, cfg.num_workers) if val_clips else None)
+        trainer.fit(module, loader, val_loader(val_clips, mcfg.batch_size, cfg.num_workers) if val_clips else None,
+                    ckpt_path=state, weights_only=False)
     if trainer.interrupted or len(recorder.rows) != cfg.epochs:
         raise KeyboardInterrupt(f"training stopped after {len(recorder.rows)} of {cfg.epochs} epochs")
     result = _result(cfg, resolved, recorder, out, time.perf_counter() - t0)
     _write_json(out / RESULT_NAME, result.to_dict())
+    (out / RESUME_NAME).unlink(missing_ok=True)   # finished: train_result.json tells this run from now on
     return result
+
+
+def _recorder_state(state: Path) -> dict:
+    """The EpochRecorder part of a resumable state (Lightning keys callback states by type name)."""
+    payload = torch.load(state, map_location="cpu", weights_only=False)
+    return next(v for k, v in payload["callbacks"].items() if k.startswith("EpochRecorder"))
 
 
 class _quiet_lightning:

@@ -95,6 +95,8 @@ def _train_progress(live: dict | None) -> str:
     line = f"epoch {live['epoch']}/{live['epochs']} step {live['step']}/{live['steps']} loss {live['loss']:.4g}"
     if "steps_per_second" in live:   # the epoch's rate so far, and whether the training had its cores
         line += f" {live['steps_per_second']:.2f} steps/s cpu {live['cpu_share']:.2f}"
+    if live.get("resumed_at"):   # an interrupted training that continued from its resumable state
+        line += f" (resumed at step {live['resumed_at']})"
     return line
 
 

@@ -26,20 +26,16 @@ def device_for_task() -> str:
     return "cuda" if ray.get_gpu_ids() else "cpu"
 
 
-_RUN_ONLY = {"device", "overwrite", "progress", "threads"}  # how a run executes, not what it trains
-_PLACES = {"dataset", "out"}  # where its files are: a moved store keeps its runs (the data is compared by content)
-
-
 def _same_run(done, config: TrainConfig) -> bool:
     """Whether a finished run trained ``config``: the same settings on a dataset of the same content."""
     from dalewm.data.dataset import open_dataset
 
     try:
-        same = TrainConfig.from_dict(done.config).model_dump(exclude=_RUN_ONLY | _PLACES)
+        same = TrainConfig.from_dict(done.config).training()
     except ValueError:
         return False
     trained_on = (done.resolved.get("dataset") or {}).get("fingerprint")
-    return same == config.model_dump(exclude=_RUN_ONLY | _PLACES) and trained_on == open_dataset(
+    return same == config.training() and trained_on == open_dataset(
         config.dataset).attrs.get("fingerprint")
 
 

@@ -12,7 +12,7 @@ import dataclasses
 import math
 from typing import Literal
 
-from pydantic import model_validator
+from pydantic import Field, model_validator
 
 from dalewm.config import Config
 from dalewm.errors import InputError
@@ -21,6 +21,12 @@ from dalewm.model.config import LossWeights, ModelConfig, model_config, resolve_
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("auto", "32", "bf16-mixed")
 LOGGERS = ("csv", "tensorboard")
+DEFAULT_RESUME_EVERY_STEPS = 100
+RUN_ONLY_FIELDS = frozenset({"device", "overwrite", "progress", "threads", "resume", "resume_every_steps"})
+"""TrainConfig fields that say how a run executes, not what it trains: a finished or interrupted run of
+another value of these is the same training"""
+PLACE_FIELDS = frozenset({"dataset", "out"})
+"""where a run's files are: a moved store keeps its runs (the data is compared by content)"""
 
 
 class TrainSettings(Config):
@@ -43,6 +49,11 @@ class TrainSettings(Config):
     bn_recalibration_batches: int = 32
     """training batches over which BatchNorm statistics are recomputed before each validation and
     checkpoint (dalewm.training.batchnorm); 0: keep the running averages of training"""
+    resume_every_steps: int | None = Field(None, exclude_if=lambda value: value is None)
+    """optimiser steps between the resumable training states saved in the output directory
+    (``resume.ckpt``; one is also saved at every epoch end), from which a rerun of an interrupted
+    training continues; None: every 100 steps; 0: at epoch ends only. How a run survives, not what it
+    trains: left out of the job's identity while None"""
     logger: Literal[LOGGERS] = "csv"
     """where the per-epoch losses go besides losses.csv: csv (only losses.csv) | tensorboard (also
     TensorBoard event files under the output directory; needs the tensorboard extra)"""
@@ -63,6 +74,8 @@ class TrainSettings(Config):
             raise ValueError(f"lr: must be a positive number, got {self.lr}")
         if self.weight_decay is not None and not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
             raise ValueError(f"weight_decay: must be a finite number >= 0, got {self.weight_decay}")
+        if self.resume_every_steps is not None and self.resume_every_steps < 0:
+            raise ValueError(f"resume_every_steps: must be >= 0, got {self.resume_every_steps}")
         if self.bn_recalibration_batches < 0:
             raise ValueError(f"bn_recalibration_batches: must be >= 0, got {self.bn_recalibration_batches}")
         return self
@@ -103,6 +116,9 @@ class TrainConfig(TrainSettings):
     """show Lightning's progress bar"""
     overwrite: bool = False
     """replace the results of an earlier (finished or interrupted) run in ``out``"""
+    resume: bool = True
+    """continue an interrupted run of this same configuration in ``out`` from its last resumable state
+    (bit for bit on CPU); --no-resume starts it again from step 0 (with overwrite)"""
     init_from: str | None = None
     """checkpoint whose weights initialise the model (same sizes and action dim; shared heads are copied,
     the others keep their seeded initialisation); None: train from the seeded initialisation"""
@@ -122,6 +138,10 @@ class TrainConfig(TrainSettings):
             raise ValueError(f"threads: must be at least 1, got {self.threads}")
         return self
 
+    def resume_interval(self) -> int:
+        """Optimiser steps between mid-epoch resumable states (0: epoch ends only)."""
+        return DEFAULT_RESUME_EVERY_STEPS if self.resume_every_steps is None else int(self.resume_every_steps)
+
     def weights(self) -> LossWeights:
         return resolve_weights(self.variant, self.alpha, self.beta, self.lambda_sig, where="train config")
 
@@ -132,6 +152,11 @@ class TrainConfig(TrainSettings):
             base, lr=float(self.lr if self.lr is not None else base.lr),
             batch_size=int(self.batch_size if self.batch_size is not None else base.batch_size),
             weight_decay=float(self.weight_decay if self.weight_decay is not None else base.weight_decay))
+
+    def training(self) -> dict:
+        """What this run trains, without how it executes or where its files are (two runs with equal
+        values on datasets of equal content train the same model)."""
+        return self.model_dump(exclude=RUN_ONLY_FIELDS | PLACE_FIELDS)
 
     @staticmethod
     def from_dict(d: dict) -> "TrainConfig":

@@ -16,18 +16,29 @@ from dalewm.data.clips import ClipDataset, legacy_proxies
 
 
 class EpochShuffle(Sampler[int]):
-    """A permutation of range(n) per epoch, drawn from SeedSequence([seed, epoch])."""
+    """A permutation of range(n) per epoch, drawn from SeedSequence([seed, epoch]).
+
+    ``resume_at(epoch, skip)`` makes the next iteration the rest of that epoch's order after its first
+    ``skip`` indices (a resumed training continues the interrupted epoch with the clips it had not seen).
+    """
 
     def __init__(self, n: int, seed: int):
         self.n, self.seed, self.epoch = int(n), int(seed), 0
+        self._resume: tuple[int, int] | None = None
 
     def set_epoch(self, epoch: int) -> None:  # Lightning calls this at the start of every epoch
         self.epoch = int(epoch)
+
+    def resume_at(self, epoch: int, skip: int) -> None:
+        self.epoch, self._resume = int(epoch), (int(epoch), int(skip))
 
     def order(self, epoch: int) -> np.ndarray:
         return np.random.default_rng(np.random.SeedSequence([self.seed, int(epoch)])).permutation(self.n)
 
     def __iter__(self):
+        if self._resume is not None:
+            (epoch, skip), self._resume = self._resume, None
+            return iter(self.order(epoch)[skip:].tolist())
         return iter(self.order(self.epoch).tolist())
 
     def __len__(self) -> int:
@@ -73,12 +84,31 @@ def _identity(batch):
     return batch
 
 
-def train_loader(clips: ClipDataset, batch_size: int, seed: int, num_workers: int = 0) -> DataLoader:
+class ResumableLoader(DataLoader):
+    """The training DataLoader with the state Lightning saves in a checkpoint and hands back on resume
+    (its ``state_dict`` / ``load_state_dict`` protocol): the epoch and how many of its batches were
+    trained. ``mark(epoch, batches)`` sets that position just before a resumable state is saved (the
+    loader itself runs ahead of training by the batch Lightning prefetches)."""
+
+    def mark(self, epoch: int, batches: int) -> None:
+        self._position = (int(epoch), int(batches))
+
+    def state_dict(self) -> dict:
+        epoch, batches = getattr(self, "_position", (self.sampler.epoch, 0))
+        return {"epoch": epoch, "batches": batches, "batch_size": int(self.batch_size)}
+
+    def load_state_dict(self, state: dict) -> None:
+        if int(state["batch_size"]) != int(self.batch_size):
+            raise ValueError(f"resumable state of batch size {state['batch_size']}, this loader's is {self.batch_size}")
+        self.sampler.resume_at(int(state["epoch"]), int(state["batches"]) * int(self.batch_size))
+
+
+def train_loader(clips: ClipDataset, batch_size: int, seed: int, num_workers: int = 0) -> ResumableLoader:
     """Shuffled batches in the seeded order; the last incomplete batch is dropped (fixed SIGReg batch size)."""
     batch_size = min(int(batch_size), len(clips))
-    return DataLoader(ClipBatches(clips), batch_size=batch_size, sampler=EpochShuffle(len(clips), seed),
-                      drop_last=True, collate_fn=_identity, num_workers=num_workers,
-                      persistent_workers=num_workers > 0)
+    return ResumableLoader(ClipBatches(clips), batch_size=batch_size, sampler=EpochShuffle(len(clips), seed),
+                           drop_last=True, collate_fn=_identity, num_workers=num_workers,
+                           persistent_workers=num_workers > 0)
 
 
 def val_loader(clips: ClipDataset, batch_size: int, num_workers: int = 0) -> DataLoader:

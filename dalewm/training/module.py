@@ -2,6 +2,9 @@
 
 It accumulates per-epoch sums of every loss term (one host transfer per step, which also serves the
 non-finite check: a NaN or Inf term stops training with NonFiniteLossError naming the step and term).
+A resumable state (``dalewm.training.resume``) carries those sums, the random streams a step draws
+from (dropout's global torch stream, SIGReg's directions) and the epoch's clip order so far, so a
+resumed epoch ends with the same means, the same draws and the same data-order fingerprint.
 """
 
 from __future__ import annotations
@@ -47,12 +50,54 @@ class WorldModelModule(L.LightningModule):
         self.steps = 0
         self.clips = 0
         self.val_sum, self.val_clips = 0.0, 0
-        self.order_hash = hashlib.sha256()
+        self.indices: list[torch.Tensor] = []   # the clip indices trained this epoch, batch by batch
         self.t_start = self.t_last = time.perf_counter()
         self.cpu_start = self.cpu_last = time.process_time()
+        self.steps_before = 0   # steps of this epoch trained before a resume (not in this process's rate)
 
     def on_train_epoch_start(self) -> None:
+        if getattr(self, "_restored", False):   # a resumed epoch keeps the sums its state carried
+            self._restored = False
+            return
         self.reset_epoch()
+
+    # -- resumable state -----------------------------------------------------------------------------
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        checkpoint["dalewm_epoch"] = {
+            "sums": dict(self.sums), "steps": self.steps, "clips": self.clips,
+            "indices": torch.cat(self.indices) if self.indices else torch.zeros(0, dtype=torch.int64),
+            "torch_rng": torch.get_rng_state(),
+            "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+            "sigreg_rng": self.sigreg.state() if self.sigreg is not None else None,
+        }
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        state = checkpoint["dalewm_epoch"]
+        self.reset_epoch()
+        self.sums = {t: float(state["sums"][t]) for t in self.terms}
+        self.steps, self.clips, self.steps_before = int(state["steps"]), int(state["clips"]), int(state["steps"])
+        self.indices = [state["indices"]] if len(state["indices"]) else []
+        if self.sigreg is not None:
+            self.sigreg.set_state(state["sigreg_rng"])
+        self._restored = self.steps > 0   # restored mid-epoch: the next epoch start is this epoch's own
+        # Dropout's stream is the global one, which every DataLoader iterator also draws its base seed
+        # from when it starts. An epoch-end state is restored now, before the next epoch's iterator starts
+        # (as in the run that saved it); a mid-epoch state right before the first resumed step, after the
+        # iterator that the resumed run starts anew.
+        self._pending_rng = (state["torch_rng"], state["cuda_rng"])
+        if not self._restored:
+            self._apply_rng()
+
+    def _apply_rng(self) -> None:
+        cpu, cuda = self._pending_rng
+        torch.set_rng_state(cpu)
+        if cuda:
+            torch.cuda.set_rng_state_all(cuda)
+        self._pending_rng = None
+
+    def on_train_batch_start(self, batch, batch_idx) -> None:
+        if getattr(self, "_pending_rng", None) is not None:
+            self._apply_rng()
 
     def epoch_means(self) -> dict[str, float]:
         out = {t: self.sums[t] / max(1, self.steps) for t in self.terms}
@@ -62,7 +107,10 @@ class WorldModelModule(L.LightningModule):
 
     def data_order(self) -> str:
         """Fingerprint of the clip indices this epoch trained on, in order (matched across variants)."""
-        return self.order_hash.hexdigest()[:16]
+        h = hashlib.sha256()
+        for batch in self.indices:
+            h.update(batch.numpy().astype("<i8").tobytes())
+        return h.hexdigest()[:16]
 
     def clips_per_second(self) -> float:
         """Training clips per wall-clock second of this epoch's steps (data loading included)."""
@@ -84,7 +132,7 @@ class WorldModelModule(L.LightningModule):
         self.steps += 1
         self.clips += int(batch["actions"].shape[0])
         if "index" in batch:
-            self.order_hash.update(batch["index"].cpu().numpy().astype("<i8").tobytes())
+            self.indices.append(batch["index"].detach().cpu())
         return out["loss_total"]
 
     def on_train_batch_end(self, outputs, batch, batch_idx) -> None:

@@ -47,6 +47,9 @@ class ProgressReports(Callback):
     at each epoch's end: the rate is over the epoch so far, and ``cpu_share`` is the process's CPU seconds per
     wall second over it (about ``threads`` when the training has its cores; well under when it waits for them).
 
+    A resumed training adds ``resumed_at``, the optimiser step it continued from; its rate counts only
+    the steps trained since.
+
     A training job runs in another process (a Ray task, maybe on another node): its caller passes a
     ``report`` that sends the record to the orchestrator (through Ray, never through a shared file).
     """
@@ -54,6 +57,11 @@ class ProgressReports(Callback):
     def __init__(self, report: Callable[[dict], None], every_s: float = 2.0):
         super().__init__()
         self.report, self.every_s, self._last = report, float(every_s), 0.0
+        self._epoch_start = (time.monotonic(), time.process_time())
+        self.resumed_at = 0
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        self.resumed_at = int(trainer.global_step)   # > 0 only for a resumed run (restored before this hook)
         self._epoch_start = (time.monotonic(), time.process_time())
 
     def on_train_epoch_start(self, trainer, pl_module) -> None:
@@ -63,10 +71,13 @@ class ProgressReports(Callback):
         self._last = time.monotonic()
         steps = max(1, pl_module.steps)
         wall = max(self._last - self._epoch_start[0], 1e-9)
-        self.report({"epoch": trainer.current_epoch + 1, "epochs": int(trainer.max_epochs), "step": step,
-                     "steps": int(trainer.num_training_batches), "loss": pl_module.sums["loss_total"] / steps,
-                     "steps_per_second": step / wall,
-                     "cpu_share": (time.process_time() - self._epoch_start[1]) / wall})
+        record = {"epoch": trainer.current_epoch + 1, "epochs": int(trainer.max_epochs), "step": step,
+                  "steps": int(trainer.num_training_batches), "loss": pl_module.sums["loss_total"] / steps,
+                  "steps_per_second": (step - pl_module.steps_before) / wall,
+                  "cpu_share": (time.process_time() - self._epoch_start[1]) / wall}
+        if self.resumed_at:
+            record["resumed_at"] = self.resumed_at
+        self.report(record)
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
         if time.monotonic() - self._last >= self.every_s:

@@ -24,11 +24,12 @@ class _LossesFile:
     """The writer behind LossesCSVLogger: the header at creation, then the pending rows appended (and the
     file closed) at every ``save``, so the finished epochs' rows survive a crash later in the run."""
 
-    def __init__(self, path: Path, columns: list[str]):
+    def __init__(self, path: Path, columns: list[str], earlier: list[dict] = ()):
         self.path, self.columns = path, columns
         self.metrics: list[dict] = []  # rows logged but not yet saved
         with open(self.path, "w", newline="") as f:
             csv.writer(f).writerow(self.columns)
+            csv.DictWriter(f, self.columns, restval="", extrasaction="ignore").writerows(earlier)
 
     def log_metrics(self, metrics: dict, step: int | None = None) -> None:
         self.metrics.append({k: v.item() if isinstance(v, Tensor) else v for k, v in metrics.items()})
@@ -45,9 +46,9 @@ class LossesCSVLogger(CSVLogger):
     """Lightning's CSV logger writing exactly ``out/losses.csv``: ``columns`` in this order (no step
     column, no version folder), one row per ``log_metrics`` call, written through at once."""
 
-    def __init__(self, out: str | Path, columns: list[str]):
+    def __init__(self, out: str | Path, columns: list[str], earlier: list[dict] = ()):
         super().__init__(out, name="", version="", flush_logs_every_n_steps=1)
-        self.columns = list(columns)
+        self.columns, self.earlier = list(columns), list(earlier)
 
     @property
     def log_dir(self) -> str:
@@ -56,7 +57,7 @@ class LossesCSVLogger(CSVLogger):
     @property
     def experiment(self) -> _LossesFile:
         if self._experiment is None:
-            self._experiment = _LossesFile(Path(self.save_dir) / CSV_NAME, self.columns)
+            self._experiment = _LossesFile(Path(self.save_dir) / CSV_NAME, self.columns, self.earlier)
         return self._experiment
 
     def log_hyperparams(self, params=None) -> None:
@@ -71,10 +72,12 @@ def check_logger(kind: str) -> None:
                          "(pip install 'dalewm-lab[tensorboard]')")
 
 
-def epoch_loggers(out: Path, columns: list[str], kind: str) -> list[Logger]:
-    """The Lightning loggers of a run: losses.csv, plus TensorBoard under ``out/tensorboard`` if asked."""
+def epoch_loggers(out: Path, columns: list[str], kind: str, earlier: list[dict] = ()) -> list[Logger]:
+    """The Lightning loggers of a run: losses.csv, plus TensorBoard under ``out/tensorboard`` if asked.
+    ``earlier``: the rows of the epochs a resumed run finished before (losses.csv is rewritten with them,
+    so an epoch redone after an interruption has one row; TensorBoard's event files are appended to)."""
     check_logger(kind)
-    loggers: list[Logger] = [LossesCSVLogger(out, columns)]
+    loggers: list[Logger] = [LossesCSVLogger(out, columns, earlier)]
     if kind == "tensorboard":
         loggers.append(TensorBoardLogger(out, name="", version=TENSORBOARD_DIR, default_hp_metric=False))
     return loggers
@@ -90,6 +93,13 @@ class EpochRecorder(L.Callback):
         self.save, self.on_epoch = save, on_epoch
         self.rows: list[dict] = []
         self.checkpoints: dict[int, Path] = {}
+
+    def state_dict(self) -> dict:   # what a resumable state keeps of the finished epochs
+        return {"rows": self.rows, "checkpoints": {str(e): str(p) for e, p in self.checkpoints.items()}}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.rows = [dict(r) for r in state["rows"]]
+        self.checkpoints = {int(e): Path(p) for e, p in state["checkpoints"].items()}
 
     def on_train_epoch_end(self, trainer: L.Trainer, pl_module: WorldModelModule) -> None:
         epoch = trainer.current_epoch + 1

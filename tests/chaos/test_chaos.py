@@ -24,7 +24,9 @@ SWEEP = {
     "dataset": {"episodes": 40, "max_steps": 50},
     "variants": {"lewm": {}, "dalewm": {}},
     # a training seed per 7 kills keeps the sweep long enough for the schedule (9 jobs for 5 kills, 21 for 20)
-    "train": {"seeds": list(range(-(-KILLS // 7))), "epochs": 2, "max_steps_per_epoch": 20, "max_val_steps": 1},
+    # resumable states every 5 steps: a training task killed mid-epoch continues where its state was saved
+    "train": {"seeds": list(range(-(-KILLS // 7))), "epochs": 2, "max_steps_per_epoch": 20, "max_val_steps": 1,
+              "resume_every_steps": 5},
     "evaluate": {"episodes": 2, "seeds": [0, 1], "budget": 30, "references": ["random"],
                  "solver": {"samples": 16, "iterations": 2, "elites": 4}},
     "diagnostics": {"run": ["plan_real"], "plan_real_pairs": 3, "candidates": 8},
@@ -57,8 +59,9 @@ def test_the_store_after_kills_equals_the_undisturbed_store(cluster, tmp_path):
 
     chaos = ChaosRun(cluster, WORKER_NODE, sweep_file, rough, kills=KILLS, seed=SEED)
     kills = chaos.run()
+    resumed = sum(out.count("(resumed at step") for out in chaos.outputs)   # live lines of resumed trainings
     summary = (f"chaos: {sum(kills.values())} kills ({', '.join(f'{k} {n}' for k, n in sorted(kills.items()))}), "
-               f"{len(chaos.outputs)} orchestrator runs")
+               f"{len(chaos.outputs)} orchestrator runs, {resumed} progress lines of resumed trainings")
     sys.stderr.write(summary + "\n" + "\n".join(f"  {t:7.1f}s {k:<12} {d}" for t, k, d in chaos.log) + "\n")
     assert sum(kills.values()) >= KILLS
     if KILLS >= 2 * len(KINDS):  # a long schedule reaches every kind, the one-phase ones included
