@@ -9,6 +9,14 @@ clipping 1.0, linear warm-up + cosine per step, bf16 mixed precision on GPU and 
 every epoch (through Lightning's logger interface; with ``logger="tensorboard"`` the same rows also go
 to TensorBoard event files under ``out/tensorboard``), and ``train_result.json`` only when all epochs
 finished: its presence tells a finished job from an interrupted one (``read_train_result``).
+
+``devices`` > 1 trains one model data-parallel in that many processes of this node
+(``dalewm.training.data_parallel`` starts them; Lightning's "ddp" strategy in each, NCCL on GPUs, gloo
+on the CPU). ``batch_size`` stays the global batch: each process takes its batch_size / devices clips
+of every batch of the one-process order, BatchNorm and SIGReg use the statistics of the global batch,
+and DDP's averaging of equal shards' gradients gives the global batch's gradient, so the run trains the
+one-process model up to float rounding (and its dropout masks, drawn per process). Only rank 0 writes
+``out``; the caller's ``on_epoch`` and ``on_progress`` run in the caller's process.
 """
 
 from __future__ import annotations
@@ -38,6 +46,8 @@ from dalewm.model.world_model import LeWorldModel, state_fingerprint
 from dalewm.results import Metric, StageResult
 from dalewm.training.config import TrainConfig
 from dalewm.training.data import train_loader, val_loader
+from dalewm.training.data_parallel import run_processes
+from dalewm.training.global_batchnorm import use_global_batchnorm
 from dalewm.training.module import NonFiniteLossError, WorldModelModule
 from dalewm.training.batchnorm import BatchNormRecalibration
 from dalewm.training.progress import ProgressReports, StderrProgressBar
@@ -159,6 +169,9 @@ def _device_and_precision(cfg: TrainConfig) -> tuple[str, str]:
     if cfg.device == "cuda" and not torch.cuda.is_available():
         raise InputError("train config", "device", "cuda requested but no CUDA device is available")
     device = cfg.device if cfg.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu")
+    if device == "cuda" and cfg.devices > torch.cuda.device_count():
+        raise InputError("train config", "devices", f"{cfg.devices} processes need {cfg.devices} GPUs, "
+                                                    f"{torch.cuda.device_count()} visible")
     precision = cfg.precision if cfg.precision != "auto" else ("bf16-mixed" if device == "cuda" else "32")
     return device, precision
 
@@ -190,6 +203,11 @@ def _check_inputs(cfg: TrainConfig) -> _Inputs:
         train_clips = ClipDataset(ds, split.train, stats)
     except ValueError as exc:
         raise InputError(cfg.dataset, "episode_length", f"no training clip: {exc}") from exc
+    global_batch = min(mcfg.batch_size, len(train_clips))
+    if global_batch % cfg.devices:
+        raise InputError(cfg.dataset, "devices", f"the global batch of {global_batch} clips (batch_size, at most "
+                                                 f"the {len(train_clips)} training clips) does not split into "
+                                                 f"{cfg.devices} equal per-process batches")
     try:
         val_clips = ClipDataset(ds, split.val, stats) if cfg.max_val_steps != 0 else None
     except ValueError:
@@ -207,6 +225,12 @@ def fit(cfg: TrainConfig, on_epoch: Callable[[dict], None] | None = None,
     ``on_progress({epoch, epochs, step, steps, loss})`` every few seconds (``ProgressReports``)."""
     inputs = _check_inputs(cfg)
     out = _prepare_out(cfg)  # only now, after every input check, is anything in ``out`` replaced
+    if cfg.devices > 1:
+        try:
+            return _fit_data_parallel(cfg, out, on_epoch, on_progress)
+        except InputError:
+            _remove(_run_files(out))
+            raise
     threads = torch.get_num_threads()
     if cfg.threads is not None:
         torch.set_num_threads(cfg.threads)
@@ -220,15 +244,46 @@ def fit(cfg: TrainConfig, on_epoch: Callable[[dict], None] | None = None,
         torch.set_num_threads(threads)
 
 
+def _fit_data_parallel(cfg: TrainConfig, out: Path, on_epoch: Callable[[dict], None] | None,
+                       on_progress: Callable[[dict], None] | None) -> TrainResult:
+    """``fit`` in ``cfg.devices`` processes; the CPU threads (``threads``, else torch's) are shared out."""
+    threads = max(1, (cfg.threads or torch.get_num_threads()) // cfg.devices)
+    handlers = {"epoch": on_epoch, "progress": on_progress}
+
+    def on_event(kind: str, payload) -> None:
+        if handlers.get(kind) is not None:
+            handlers[kind](payload)
+
+    run_processes(_train_process, (cfg, threads, on_epoch is not None, on_progress is not None), cfg.devices,
+                  on_event)
+    result = read_train_result(out)
+    if result is None:
+        raise KeyboardInterrupt(f"training in {cfg.devices} processes ended without a result")
+    return result
+
+
+def _train_process(rank: int, world: int, emit, cfg: TrainConfig, threads: int, epochs: bool,
+                   progress: bool) -> None:
+    """One process of a data-parallel run (``run_processes`` sets its rank's environment)."""
+    torch.set_num_threads(threads)
+    inputs = _check_inputs(cfg)
+    lead = rank == 0
+    _train(cfg, inputs, Path(cfg.out), (lambda row: emit("epoch", row)) if lead and epochs else None,
+           (lambda record: emit("progress", record)) if lead and progress else None, rank=rank, world=world)
+
+
 def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, on_epoch: Callable[[dict], None] | None,
-           on_progress: Callable[[dict], None] | None) -> TrainResult:
+           on_progress: Callable[[dict], None] | None, rank: int = 0, world: int = 1) -> TrainResult:
     import lightning as L
 
     ds, split, stats, model = inputs.ds, inputs.split, inputs.stats, inputs.model
     train_clips, val_clips, device, precision = inputs.train_clips, inputs.val_clips, inputs.device, inputs.precision
     weights, mcfg = model.weights, model.cfg
-    sigreg = SIGReg(seed=stream_seed(cfg.seed, "sigreg")) if weights.lambda_sig > 0 else None
-    loader = train_loader(train_clips, mcfg.batch_size, stream_seed(cfg.seed, "data"), cfg.num_workers)
+    sigreg = SIGReg(seed=stream_seed(cfg.seed, "sigreg"), over_processes=world > 1) if weights.lambda_sig > 0 else None
+    if world > 1:
+        use_global_batchnorm(model)
+    loader = train_loader(train_clips, mcfg.batch_size, stream_seed(cfg.seed, "data"), cfg.num_workers,
+                          rank=rank, world=world)
     steps_per_epoch = len(loader) if cfg.max_steps_per_epoch is None else min(len(loader), cfg.max_steps_per_epoch)
     total_steps = steps_per_epoch * (cfg.schedule_epochs or cfg.epochs)
     warmup_steps = max(1, int(round(mcfg.warmup_fraction * total_steps)))
@@ -243,7 +298,10 @@ def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, on_epoch: Callable[[dic
         "init_fingerprint": model.fingerprint(), "head_init_fingerprints": {
             name: state_fingerprint(head.state_dict()) for name, head in model.heads.items()},
     }
-    _write_json(out / CONFIG_NAME, {"config": cfg.to_dict(), "resolved": resolved})
+    if world > 1:
+        resolved["batch_size_per_process"] = loader.batch_size
+    if rank == 0:
+        _write_json(out / CONFIG_NAME, {"config": cfg.to_dict(), "resolved": resolved})
     train_meta = cfg.to_dict() | {"lr": mcfg.lr, "batch_size": mcfg.batch_size, "weight_decay": mcfg.weight_decay,
                                   "steps_per_epoch": steps_per_epoch, "warmup_steps": warmup_steps,
                                   "total_schedule_steps": total_steps, "device": device, "precision": precision}
@@ -257,29 +315,45 @@ def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, on_epoch: Callable[[dic
     columns = list(module.terms) + (["val_loss_pred", "val_clips"] if val_clips is not None else [])
     recorder = EpochRecorder(columns, save, on_epoch)
     recalibration = [BatchNormRecalibration(loader.dataset, mcfg.batch_size, cfg.bn_recalibration_batches,
-                                            stream_seed(cfg.seed, "data"))] if cfg.bn_recalibration_batches else []
-    torch.manual_seed(stream_seed(cfg.seed, "dropout"))  # the only draws from the global stream: dropout masks
+                                            stream_seed(cfg.seed, "data"), rank, world)] \
+        if cfg.bn_recalibration_batches else []
+    # the only draws from the global stream: dropout masks (each process its own, rank 0 one process's)
+    torch.manual_seed(stream_seed(cfg.seed, "dropout") + rank)
     t0 = time.perf_counter()
     with warnings.catch_warnings(), _quiet_lightning():
         for pattern in (r".*does not have many workers.*", r".*number of training batches.*", r".*LeafSpec.*",
                         r".*limit_val_batches.*", r".*no `val_dataloader`.*"):
             warnings.filterwarnings("ignore", message=pattern)
         trainer = L.Trainer(
-            accelerator="gpu" if device == "cuda" else "cpu", devices=1, precision=precision, max_epochs=cfg.epochs,
+            accelerator="gpu" if device == "cuda" else "cpu", **_processes(device, world), precision=precision,
+            max_epochs=cfg.epochs,
             limit_train_batches=steps_per_epoch, limit_val_batches=cfg.max_val_steps or 1.0, num_sanity_val_steps=0,
             gradient_clip_val=mcfg.grad_clip, gradient_clip_algorithm="norm",
-            logger=epoch_loggers(out, recorder.columns, cfg.logger),
-            enable_checkpointing=False, enable_model_summary=False, enable_progress_bar=cfg.progress,
+            logger=epoch_loggers(out, recorder.columns, cfg.logger) if rank == 0 else False,
+            enable_checkpointing=False, enable_model_summary=False, enable_progress_bar=cfg.progress and rank == 0,
             use_distributed_sampler=False,
-            callbacks=([StderrProgressBar()] if cfg.progress else []) + recalibration
+            callbacks=([StderrProgressBar()] if cfg.progress and rank == 0 else []) + recalibration
             + [recorder] + ([ProgressReports(on_progress)] if on_progress else []),
         )
         trainer.fit(module, loader, val_loader(val_clips, mcfg.batch_size, cfg.num_workers) if val_clips else None)
     if trainer.interrupted or len(recorder.rows) != cfg.epochs:
         raise KeyboardInterrupt(f"training stopped after {len(recorder.rows)} of {cfg.epochs} epochs")
     result = _result(cfg, resolved, recorder, out, time.perf_counter() - t0)
-    _write_json(out / RESULT_NAME, result.to_dict())
+    if rank == 0:
+        _write_json(out / RESULT_NAME, result.to_dict())
     return result
+
+
+def _processes(device: str, world: int) -> dict:
+    """The Trainer's devices and strategy: one process, or ``world`` processes launched by
+    ``run_processes`` (LOCAL_RANK set: Lightning's environment then starts none of its own)."""
+    if world == 1:
+        return {"devices": 1}
+    from lightning.fabric.plugins.environments import LightningEnvironment
+    from lightning.pytorch.strategies import DDPStrategy
+
+    return {"devices": world, "strategy": DDPStrategy(cluster_environment=LightningEnvironment(),
+                                                      process_group_backend="nccl" if device == "cuda" else "gloo")}
 
 
 class _quiet_lightning:

@@ -49,6 +49,15 @@ class Resources:
     def demand(self, job: Job) -> Demand:
         return KINDS[job.kind].demand(job, self)
 
+    def train_demand(self, job: Job) -> Demand:
+        """A training job's CPUs and GPUs: with ``devices`` N > 1, N processes, each with train_cpus and,
+        where the cluster has GPUs, a whole GPU (NCCL puts one process on each), clamped to the cluster."""
+        n = job.config.devices
+        if n == 1:
+            return Demand(self.train_cpus, self.train_gpus)
+        gpus = min(float(n), self.capacity.gpus) if self.train_gpus > 0 else 0.0
+        return Demand(max(1, min(n * self.train_cpus, int(self.capacity.cpus) or 1)), gpus)
+
 
 def complete_dataset(path: Path, cfg: CollectConfig) -> bool:
     """Whether ``path`` holds a complete dataset collected with exactly ``cfg``."""
@@ -108,9 +117,10 @@ def run_train(job: Job, ctx: JobContext, resources: Resources) -> Outcome:
     c: TrainJob = job.config
     dataset = ctx.outputs_of(c.dataset)["dataset"]
     out = ctx.store.checkpoint_dir(job.id)
+    demand = resources.train_demand(job)
     board = start_progress_board()
     try:
-        ref = train_job.options(num_cpus=resources.train_cpus, num_gpus=resources.train_gpus,
+        ref = train_job.options(num_cpus=demand.cpus, num_gpus=demand.gpus,
                                 resources=resources.train_resources).remote(
             c.train_config(str(dataset), str(out)), board)
         while not ray.wait([ref], timeout=1.0)[0]:
@@ -237,7 +247,7 @@ KINDS: dict[JobKind, KindSpec] = {
     JobKind.COLLECT: KindSpec(CONFIG_TYPES[JobKind.COLLECT], (), run_collect,
                               lambda job, r: Demand(r.collect_workers, 0.0), _dataset_present),
     JobKind.TRAIN: KindSpec(CONFIG_TYPES[JobKind.TRAIN], (JobKind.COLLECT,), run_train,
-                            lambda job, r: Demand(r.train_cpus, r.train_gpus), _checkpoints_present),
+                            lambda job, r: r.train_demand(job), _checkpoints_present),
     JobKind.EVALUATE: KindSpec(CONFIG_TYPES[JobKind.EVALUATE], (JobKind.COLLECT, JobKind.TRAIN), run_evaluate,
                                _evaluate_demand),
     JobKind.DIAGNOSE: KindSpec(CONFIG_TYPES[JobKind.DIAGNOSE], (JobKind.COLLECT, JobKind.TRAIN), run_diagnose,

@@ -59,15 +59,21 @@ class BatchNormRecalibration(L.Callback):
     """Recalibrates before each epoch's validation and, at the latest, before its checkpoint.
 
     The batches are a fixed seeded subset of the training clips (the same for every epoch and every
-    variant of one seed), assembled without a DataLoader so that no random stream is touched.
+    variant of one seed), assembled without a DataLoader so that no random stream is touched. In a
+    data-parallel run (``world`` > 1) process ``rank`` takes its shard of each batch and the global
+    BatchNorm (``global_batchnorm``) sees the whole batch: the statistics of one process, computed once.
     """
 
-    def __init__(self, clips: ClipBatches, batch_size: int, num_batches: int, seed: int):
+    def __init__(self, clips: ClipBatches, batch_size: int, num_batches: int, seed: int, rank: int = 0,
+                 world: int = 1):
         n = min(len(clips), int(batch_size) * int(num_batches))
         order = np.random.default_rng(np.random.SeedSequence([int(seed), 0xB7])).permutation(len(clips))[:n]
         bs = min(int(batch_size), n)
         self.clips = clips
         self.chunks = [order[i:i + bs].tolist() for i in range(0, n - bs + 1, bs)]
+        if world > 1:
+            per = bs // world
+            self.chunks = [c[rank * per:(rank + 1) * per] for c in self.chunks]
         self._done_epoch = -1
 
     def _run(self, trainer: L.Trainer, pl_module) -> None:

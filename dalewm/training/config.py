@@ -12,7 +12,7 @@ import dataclasses
 import math
 from typing import Literal
 
-from pydantic import model_validator
+from pydantic import Field, model_validator
 
 from dalewm.config import Config
 from dalewm.errors import InputError
@@ -31,7 +31,7 @@ class TrainSettings(Config):
     lr: float | None = None
     """peak learning rate; None: the preset's (paper 5e-5)"""
     batch_size: int | None = None
-    """clips per step; None: the preset's (paper 128)"""
+    """clips per optimiser step, over all processes (the global batch); None: the preset's (paper 128)"""
     weight_decay: float | None = None
     """AdamW weight decay; None: the preset's (1e-3)"""
     max_steps_per_epoch: int | None = None
@@ -43,6 +43,10 @@ class TrainSettings(Config):
     bn_recalibration_batches: int = 32
     """training batches over which BatchNorm statistics are recomputed before each validation and
     checkpoint (dalewm.training.batchnorm); 0: keep the running averages of training"""
+    devices: int = Field(1, exclude_if=lambda value: value == 1)
+    """processes training one model data-parallel on one node (one GPU each on cuda; gloo processes on
+    the CPU, for tests): each takes batch_size / devices clips of every global batch; 1: one process.
+    Left out of the dump at 1, so existing job ids and checkpoints are unchanged"""
     logger: Literal[LOGGERS] = "csv"
     """where the per-epoch losses go besides losses.csv: csv (only losses.csv) | tensorboard (also
     TensorBoard event files under the output directory; needs the tensorboard extra)"""
@@ -55,6 +59,11 @@ class TrainSettings(Config):
             value = getattr(self, name)
             if value is not None and int(value) < 1:
                 raise ValueError(f"{name}: must be at least 1, got {value}")
+        if self.devices < 1:
+            raise ValueError(f"devices: must be at least 1, got {self.devices}")
+        if self.batch_size is not None and self.batch_size % self.devices:
+            raise ValueError(f"batch_size: {self.batch_size} clips do not split into {self.devices} equal "
+                             f"per-process batches (devices)")
         if self.schedule_epochs is not None and self.schedule_epochs < self.epochs:
             raise ValueError(f"schedule_epochs: must be at least epochs ({self.epochs}), got {self.schedule_epochs}")
         if self.max_val_steps is not None and self.max_val_steps < 0:
@@ -98,7 +107,8 @@ class TrainConfig(TrainSettings):
     num_workers: int = 0
     """DataLoader worker processes (0 on a 2-core machine: batches are assembled vectorised in-process)"""
     threads: int | None = None
-    """torch CPU threads for this process; None: leave torch's default"""
+    """torch CPU threads for this process (with devices > 1: shared out among the processes); None: leave
+    torch's default"""
     progress: bool = False
     """show Lightning's progress bar"""
     overwrite: bool = False
@@ -120,6 +130,9 @@ class TrainConfig(TrainSettings):
             raise ValueError(f"num_workers: must be >= 0, got {self.num_workers}")
         if self.threads is not None and self.threads < 1:
             raise ValueError(f"threads: must be at least 1, got {self.threads}")
+        if self.batch_size is None and model_config(self.preset).batch_size % self.devices:
+            raise ValueError(f"devices: the {self.preset} preset's batch of {model_config(self.preset).batch_size} "
+                             f"clips does not split into {self.devices} equal per-process batches (set batch_size)")
         return self
 
     def weights(self) -> LossWeights:

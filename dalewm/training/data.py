@@ -4,6 +4,8 @@
 variants and independent of model, heads and SIGReg. ``ClipBatches`` assembles a whole batch of
 ClipDataset items with vectorised indexing (the same values as stacking ``clips[i]``, plus ``index``,
 the clip indices), which keeps the data path cheap without worker processes on a 2-core machine.
+``GlobalBatchShard`` gives one process of a data-parallel run its share of every global batch of that
+same order, so the processes' batches, concatenated in rank order, are one process's batches.
 """
 
 from __future__ import annotations
@@ -32,6 +34,26 @@ class EpochShuffle(Sampler[int]):
 
     def __len__(self) -> int:
         return self.n
+
+
+class GlobalBatchShard(EpochShuffle):
+    """Process ``rank`` of ``world``: clips [rank * b, (rank + 1) * b) of every complete global batch of
+    EpochShuffle's order, b = global_batch / world (the incomplete last global batch is dropped)."""
+
+    def __init__(self, n: int, seed: int, global_batch: int, rank: int, world: int):
+        super().__init__(n, seed)
+        if global_batch % world or not 0 <= rank < world:
+            raise ValueError(f"a global batch of {global_batch} does not split into {world} shards (rank {rank})")
+        self.global_batch, self.rank, self.world = int(global_batch), int(rank), int(world)
+        self.per_process = self.global_batch // self.world
+
+    def __iter__(self):
+        full = (self.n // self.global_batch) * self.global_batch
+        batches = self.order(self.epoch)[:full].reshape(-1, self.world, self.per_process)
+        return iter(batches[:, self.rank].reshape(-1).tolist())
+
+    def __len__(self) -> int:
+        return (self.n // self.global_batch) * self.per_process
 
 
 class ClipBatches(Dataset):
@@ -73,10 +95,17 @@ def _identity(batch):
     return batch
 
 
-def train_loader(clips: ClipDataset, batch_size: int, seed: int, num_workers: int = 0) -> DataLoader:
-    """Shuffled batches in the seeded order; the last incomplete batch is dropped (fixed SIGReg batch size)."""
+def train_loader(clips: ClipDataset, batch_size: int, seed: int, num_workers: int = 0, rank: int = 0,
+                 world: int = 1) -> DataLoader:
+    """Shuffled batches in the seeded order; the last incomplete batch is dropped (fixed SIGReg batch size).
+    ``batch_size`` is the global batch; with ``world`` > 1 process ``rank`` gets its shard of each."""
     batch_size = min(int(batch_size), len(clips))
-    return DataLoader(ClipBatches(clips), batch_size=batch_size, sampler=EpochShuffle(len(clips), seed),
+    if world == 1:
+        sampler, per_process = EpochShuffle(len(clips), seed), batch_size
+    else:
+        sampler = GlobalBatchShard(len(clips), seed, batch_size, rank, world)
+        per_process = sampler.per_process
+    return DataLoader(ClipBatches(clips), batch_size=per_process, sampler=sampler,
                       drop_last=True, collate_fn=_identity, num_workers=num_workers,
                       persistent_workers=num_workers > 0)
 

@@ -2,6 +2,9 @@
 
 It accumulates per-epoch sums of every loss term (one host transfer per step, which also serves the
 non-finite check: a NaN or Inf term stops training with NonFiniteLossError naming the step and term).
+In a data-parallel run every step's loss values are averaged over the processes (equal shards: the
+global batch's means) and the clip indices gathered in rank order, so every process records the global
+batch and stops at the same step when a term is not finite.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import lightning as L
 import torch
 import torch.nn.functional as F
 
+from dalewm.collectives import gather_over_processes
 from dalewm.model.sigreg import SIGReg
 from dalewm.model.world_model import LeWorldModel
 from dalewm.training.schedule import warmup_cosine
@@ -75,16 +79,21 @@ class WorldModelModule(L.LightningModule):
     # -- steps -----------------------------------------------------------------------------------------
     def training_step(self, batch, batch_idx):
         out = self.model.losses(batch, self.sigreg)
-        values = dict(zip(self.terms, torch.stack([out[t].detach().float() for t in self.terms]).cpu().tolist()))
+        world = self.trainer.world_size
+        stacked = torch.stack([out[t].detach().float() for t in self.terms])
+        if world > 1:
+            stacked = self.trainer.strategy.reduce(stacked, reduce_op="mean")
+        values = dict(zip(self.terms, stacked.cpu().tolist()))
         for t in self.terms[1:] + self.terms[:1]:  # name the offending term before the total
             if not math.isfinite(values[t]):
                 raise NonFiniteLossError(self.global_step + 1, self.current_epoch + 1, t, values[t])
         for t, v in values.items():
             self.sums[t] += v
         self.steps += 1
-        self.clips += int(batch["actions"].shape[0])
+        self.clips += int(batch["actions"].shape[0]) * world
         if "index" in batch:
-            self.order_hash.update(batch["index"].cpu().numpy().astype("<i8").tobytes())
+            index = gather_over_processes(batch["index"])   # the global batch's clips, in rank order
+            self.order_hash.update(index.cpu().numpy().astype("<i8").tobytes())
         return out["loss_total"]
 
     def on_train_batch_end(self, outputs, batch, batch_idx) -> None:

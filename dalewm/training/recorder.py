@@ -82,7 +82,8 @@ def epoch_loggers(out: Path, columns: list[str], kind: str) -> list[Logger]:
 
 class EpochRecorder(L.Callback):
     """At every epoch end: checkpoint via ``save(epoch, global_step, means)``, the epoch's row to every
-    logger of the trainer (saved at once), then ``on_epoch(row)``."""
+    logger of the trainer (saved at once), then ``on_epoch(row)``. In a data-parallel run every process
+    keeps the rows (the module's values are the global batch's already) and only rank 0 writes."""
 
     def __init__(self, columns: list[str], save: Callable[[int, int, dict], Path],
                  on_epoch: Callable[[dict], None] | None = None):
@@ -99,11 +100,13 @@ class EpochRecorder(L.Callback):
                "data_order": pl_module.data_order(), **means}
         if "val_loss_pred" in means:
             row["val_clips"] = pl_module.val_clips
+        self.rows.append(row)
+        if not trainer.is_global_zero:
+            return
         self.checkpoints[epoch] = self.save(epoch, trainer.global_step, means)
         metrics = {c: row[c] for c in self.columns if c in row}
         for logger in trainer.loggers:
             logger.log_metrics(metrics, step=epoch)
             logger.save()
-        self.rows.append(row)
         if self.on_epoch is not None:
             self.on_epoch(row)

@@ -109,6 +109,30 @@ def test_collection_takes_its_own_worker_count_clamped_to_the_cluster():
     assert [j.id for j in graph.jobs] == [j.id for j in expand(parsed()).jobs]  # not part of any identity
 
 
+def test_a_data_parallel_training_asks_for_a_gpu_or_cores_per_process_and_one_device_keeps_the_ids():
+    from orchestrator.job_kinds import Resources
+    from orchestrator.scheduler import Demand
+
+    train = BASE["train"]
+    one, two = expand(parsed()), expand(parsed(train={**train, "devices": 2}))
+    ids = lambda g: [j.id for j in g.jobs if j.kind == "train"]  # noqa: E731
+    assert ids(expand(parsed(train={**train, "devices": 1}))) == ids(one)   # the default is left out of ids
+    assert not set(ids(two)) & set(ids(one)) and two.of_kind("train")[0].config.devices == 2
+
+    def demand(section, cpus, gpus, **resources):
+        graph = expand(parsed(resources=resources, train=section))
+        d = Resources(graph, Demand(cpus, gpus)).demand(graph.of_kind("train")[0])
+        return d.cpus, d.gpus
+
+    assert demand({**train, "devices": 2}, 8, 4) == (2, 2.0)                 # one GPU per process
+    assert demand({**train, "devices": 2}, 8, 0) == (2, 0.0)                 # CPU: a core per process
+    assert demand({**train, "devices": 2}, 8, 4, train_cpus=3) == (6, 2.0)
+    assert demand({**train, "devices": 4}, 2, 1) == (2, 1.0)                 # clamped to the cluster
+    assert demand(train, 8, 4) == (1, 1.0)
+    refused({**BASE, "train": {**train, "devices": 0}}, "devices")
+    refused({**BASE, "train": {**train, "batch_size": 30, "devices": 4}}, "batch_size")
+
+
 def test_references_run_once_per_dataset_with_ids_that_ignore_the_variants():
     graph = expand(parse_sweep({**BASE, "tasks": ["pusht", "tworoom"], "task": None,
                                 "dataset": {"episodes": 80, "max_steps": 40}}, "t.yaml"))

@@ -66,3 +66,18 @@ def test_progress_travels_through_ray_and_a_moved_run_is_still_the_same_run(ray_
         cfg.model_copy(update={"out": str(tmp_path / "moved")}))))
     assert again.losses == result.losses
     assert again.checkpoints == {1: tmp_path / "moved" / "epoch_001.ckpt", 2: tmp_path / "moved" / "epoch_002.ckpt"}
+
+
+def test_a_data_parallel_training_runs_inside_the_ray_task_and_reports_through_it(ray_session, tiny_tworoom,
+                                                                                   tmp_path):
+    """devices=2: the task spawns two gloo processes; rank 0's progress reaches the board from the task."""
+    from workers.progress_board import latest_progress, start_progress_board
+    from workers.trainer import train_job
+
+    board = start_progress_board()
+    cfg = _cfg(tiny_tworoom, tmp_path / "ddp", devices=2)
+    result = TrainResult.from_dict(ray_session.get(train_job.options(num_cpus=2, num_gpus=0).remote(cfg, board)))
+    assert result.resolved["device"] == "cpu" and result.resolved["batch_size_per_process"] == 16
+    assert result.total_steps == 2 and result.checkpoints[1].is_file() and result.config["devices"] == 2
+    assert latest_progress(board)["step"] == 2
+    ray_session.kill(board)
