@@ -4,6 +4,8 @@
 variants and independent of model, heads and SIGReg. ``ClipBatches`` assembles a whole batch of
 ClipDataset items with vectorised indexing (the same values as stacking ``clips[i]``, plus ``index``,
 the clip indices), which keeps the data path cheap without worker processes on a 2-core machine.
+``GlobalBatchShard`` gives one process of a data-parallel run its share of every global batch of that
+same order, so the processes' batches, concatenated in rank order, are one process's batches.
 """
 
 from __future__ import annotations
@@ -35,14 +37,39 @@ class EpochShuffle(Sampler[int]):
     def order(self, epoch: int) -> np.ndarray:
         return np.random.default_rng(np.random.SeedSequence([self.seed, int(epoch)])).permutation(self.n)
 
-    def __iter__(self):
+    def _next_order(self) -> np.ndarray:
+        """The order this iteration runs through: the epoch's, or the rest of a resumed one."""
         if self._resume is not None:
             (epoch, skip), self._resume = self._resume, None
-            return iter(self.order(epoch)[skip:].tolist())
-        return iter(self.order(self.epoch).tolist())
+            return self.order(epoch)[skip:]
+        return self.order(self.epoch)
+
+    def __iter__(self):
+        return iter(self._next_order().tolist())
 
     def __len__(self) -> int:
         return self.n
+
+
+class GlobalBatchShard(EpochShuffle):
+    """Process ``rank`` of ``world``: clips [rank * b, (rank + 1) * b) of every complete global batch of
+    EpochShuffle's order, b = global_batch / world (the incomplete last global batch is dropped)."""
+
+    def __init__(self, n: int, seed: int, global_batch: int, rank: int, world: int):
+        super().__init__(n, seed)
+        if global_batch % world or not 0 <= rank < world:
+            raise ValueError(f"a global batch of {global_batch} does not split into {world} shards (rank {rank})")
+        self.global_batch, self.rank, self.world = int(global_batch), int(rank), int(world)
+        self.per_process = self.global_batch // self.world
+
+    def __iter__(self):
+        order = self._next_order()   # skips whole global batches when resumed
+        full = (len(order) // self.global_batch) * self.global_batch
+        batches = order[:full].reshape(-1, self.world, self.per_process)
+        return iter(batches[:, self.rank].reshape(-1).tolist())
+
+    def __len__(self) -> int:
+        return (self.n // self.global_batch) * self.per_process
 
 
 class ClipBatches(Dataset):
@@ -93,20 +120,32 @@ class ResumableLoader(DataLoader):
     def mark(self, epoch: int, batches: int) -> None:
         self._position = (int(epoch), int(batches))
 
+    @property
+    def global_batch(self) -> int:
+        """Clips per step over all processes (this loader's batch is one process's shard of it)."""
+        return int(self.batch_size) * int(getattr(self.sampler, "world", 1))
+
     def state_dict(self) -> dict:
         epoch, batches = getattr(self, "_position", (self.sampler.epoch, 0))
-        return {"epoch": epoch, "batches": batches, "batch_size": int(self.batch_size)}
+        return {"epoch": epoch, "batches": batches, "batch_size": self.global_batch}
 
     def load_state_dict(self, state: dict) -> None:
-        if int(state["batch_size"]) != int(self.batch_size):
-            raise ValueError(f"resumable state of batch size {state['batch_size']}, this loader's is {self.batch_size}")
-        self.sampler.resume_at(int(state["epoch"]), int(state["batches"]) * int(self.batch_size))
+        if int(state["batch_size"]) != self.global_batch:
+            raise ValueError(f"resumable state of batch size {state['batch_size']}, this loader's is {self.global_batch}")
+        self.sampler.resume_at(int(state["epoch"]), int(state["batches"]) * self.global_batch)
 
 
-def train_loader(clips: ClipDataset, batch_size: int, seed: int, num_workers: int = 0) -> ResumableLoader:
-    """Shuffled batches in the seeded order; the last incomplete batch is dropped (fixed SIGReg batch size)."""
+def train_loader(clips: ClipDataset, batch_size: int, seed: int, num_workers: int = 0, rank: int = 0,
+                 world: int = 1) -> ResumableLoader:
+    """Shuffled batches in the seeded order; the last incomplete batch is dropped (fixed SIGReg batch size).
+    ``batch_size`` is the global batch; with ``world`` > 1 process ``rank`` gets its shard of each."""
     batch_size = min(int(batch_size), len(clips))
-    return ResumableLoader(ClipBatches(clips), batch_size=batch_size, sampler=EpochShuffle(len(clips), seed),
+    if world == 1:
+        sampler, per_process = EpochShuffle(len(clips), seed), batch_size
+    else:
+        sampler = GlobalBatchShard(len(clips), seed, batch_size, rank, world)
+        per_process = sampler.per_process
+    return ResumableLoader(ClipBatches(clips), batch_size=per_process, sampler=sampler,
                            drop_last=True, collate_fn=_identity, num_workers=num_workers,
                            persistent_workers=num_workers > 0)
 

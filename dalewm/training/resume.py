@@ -50,8 +50,9 @@ class SaveResumeState(L.Callback):
     def _save(self, trainer: L.Trainer, epoch: int, batches: int) -> None:
         trainer.train_dataloader.mark(epoch, batches)
         tmp = self.path.with_name(f".{self.path.name}.tmp")
-        trainer.save_checkpoint(tmp)
-        os.replace(tmp, self.path)
+        trainer.save_checkpoint(tmp)   # collective in a data-parallel run: rank 0 writes, after a barrier
+        if trainer.is_global_zero:
+            os.replace(tmp, self.path)
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
         done = batch_idx + 1
