@@ -56,9 +56,10 @@ def _assert_same_tensors(a, b, where=""):
         assert len(a) == len(b), where
         for i, (x, y) in enumerate(zip(a, b)):
             _assert_same_tensors(x, y, f"{where}[{i}]")
-    elif where.endswith((".out", ".dataset", ".content_sha256", ".resume_every_steps")) \
+    elif where.endswith((".out", ".dataset", ".content_sha256", ".resume_every_steps", ".code_version")) \
             or "clips_per_second" in where or "cpu_seconds" in where:
-        pass   # where a run's files are (which the content hash covers), how often it saved, how fast it ran
+        pass   # where a run's files are (which the content hash covers), how often it saved, the code that
+        # wrote the checkpoint (a resumed run's own), how fast it ran
     else:
         assert a == b, where
 
