@@ -14,11 +14,14 @@ Every job carries a typed configuration built from dalewm's own (``CollectConfig
 consumes; the workers receive those same objects. A job's id is the hash of that configuration (every
 field that changes its numbers, the ids of the jobs it consumes and the store format), never of
 resources or the sweep's name, so a re-run finds its finished jobs and a changed configuration gets
-new ids instead of mixing results.
+new ids instead of mixing results. Defaults taken from the model preset are resolved before anything is
+hashed (``resolve_preset``): a training job holds the values it trains, so an edited preset gives new
+ids to the jobs it changes, and to those alone.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from dataclasses import dataclass
@@ -29,11 +32,12 @@ from pydantic import Field
 from dalewm.config import Config
 from dalewm.data.collect import CollectConfig
 from dalewm.diagnostics.config import DIAGNOSTICS, SOLVER_DIAGNOSTICS, DiagnosticsConfig
+from dalewm.model.config import ModelConfig
 from dalewm.planning.solver_configs import CEMConfig
 from dalewm.planning.solvers import SolverConfig
 from dalewm.planning.evaluation import EvaluationConfig
 from dalewm.training.config import TrainConfig, TrainSettings
-from orchestrator.store import STORE_FORMAT
+from orchestrator.store_format import STORE_FORMAT
 from orchestrator.sweep import (DEFAULT_POLICY, AnalysisSection, VARIANT_WEIGHTS, WEIGHT_NAMES, Sweep, dataset_value,
                                 preset_resolution, unfit, variant_settings)
 
@@ -84,12 +88,18 @@ class Arm(Config):
 
 
 class TrainJob(TrainSettings, Arm):
-    """A training job: the sweep's TrainSettings for one arm (its fields), training seed and dataset."""
+    """A training job: the sweep's TrainSettings for one arm (its fields), training seed and dataset, with
+    the settings the preset decides resolved to numbers (``resolve_preset``)."""
 
     task: str
     dataset: str
     """the collect job whose dataset is trained on"""
     preset: str
+    """the preset's name, for readers; what it resolves to is ``model``"""
+    model: ModelConfig
+    """the world model trained: the preset's values with this job's learning rate, batch size and weight
+    decay (``TrainConfig.world_model_config``). A field of the job rather than a second input of the id,
+    so the id keeps hashing the configuration alone and the record shows the values that were trained."""
     seed: int
     split_seed: int
 
@@ -242,13 +252,23 @@ class JobGraph:
         return hashlib.sha256(payload.encode()).hexdigest()[:12]
 
 
+def resolve_preset(settings: TrainSettings, preset: str) -> tuple[TrainSettings, ModelConfig]:
+    """``settings`` with every value left to the preset (None: lr, batch size, weight decay) replaced by the
+    preset's, and the world model they train. Done once, before any id is hashed, as the preset may change
+    between runs while its name does not."""
+    model = TrainConfig(**settings.model_dump(), preset=preset, dataset="", out="").world_model_config()
+    own = {f.name for f in dataclasses.fields(ModelConfig)}
+    taken = {k: getattr(model, k) for k in TrainSettings.model_fields if k in own and getattr(settings, k) is None}
+    return TrainSettings(**settings.model_dump() | taken), model
+
+
 def expand(sweep: Sweep) -> JobGraph:
     """collect (per task) -> train (variant x setting x seed) -> evaluate / diagnose (per checkpoint)
     -> aggregate (the sweep's paired statistics and report); and per task one evaluate job per
     reference, on the collected dataset alone (its id does not depend on the variants or seeds)."""
     jobs: list[Job] = []
     resolution = sweep.dataset.resolution or preset_resolution(sweep.preset)
-    settings = sweep.train.settings()
+    settings, model = resolve_preset(sweep.train.settings(), sweep.preset)
     d = sweep.dataset
     results: list[str] = []
     resolutions = {}
@@ -263,7 +283,7 @@ def expand(sweep: Sweep) -> JobGraph:
             for weights in variant_settings(variant, grid):
                 for seed in sweep.train.seeds:
                     config = TrainJob(**settings.model_dump(), task=task, dataset=collect.id, variant=variant,
-                                      **weights, preset=sweep.preset, seed=seed, split_seed=d.split_seed)
+                                      **weights, preset=sweep.preset, model=model, seed=seed, split_seed=d.split_seed)
                     train = _make(JobKind.TRAIN, config, (collect.id,), f"{task} {config.arm.label} s{seed}")
                     jobs.append(train)
                     for job in checkpoint_jobs(sweep, train):

@@ -2,7 +2,7 @@
 
 Layout (see ``LAYOUT`` for the text of docs/results-store.md)::
 
-    STORE/zarr.json                      root group; attrs.format = STORE_FORMAT ("dalewm-results/4")
+    STORE/zarr.json                      root group; attrs.format = STORE_FORMAT ("dalewm-results/5")
     STORE/jobs/<job id>/zarr.json        one group per finished or failed job: attrs = the job record
     STORE/jobs/<job id>/<stage>/...      one group per StageResult: arrays with dimension_names,
                                          attrs.metrics {name: {value, n[, per_unit]}}, attrs.result_attrs
@@ -51,15 +51,10 @@ from dalewm import object_storage as remote
 from dalewm.errors import InputError
 from dalewm.results import Metric, StageResult
 from orchestrator.record_writer import RecordWriter
+from orchestrator.store_format import STORE_FORMAT
 from orchestrator.store_lock import PREFIX as LOCK_PREFIX
 if TYPE_CHECKING:
     from orchestrator.job_graph import JobGraph
-
-# Part of every job id: a new store format never reuses old results. 2: job configurations are the
-# typed configs of orchestrator.job_graph (training settings gained weight_decay and logger). 3: every
-# metric with per-unit values names them (``per_unit``), so readers need no table of metric names. 4: an
-# evaluation names its solver (``solver: {kind, ...}`` instead of ``cem``) and whether it warm-starts.
-STORE_FORMAT = "dalewm-results/4"
 
 
 class JobState(StrEnum):
@@ -210,8 +205,8 @@ class ResultStore:
                 raise InputError(self.location, "format", f"not a readable result store ({exc.__class__.__name__})") from None
             fmt = attrs.get("format")
             if fmt != STORE_FORMAT:
-                raise InputError(self.location, "format",
-                                 f"written by an incompatible version (format {fmt!r}; this code reads {STORE_FORMAT!r})")
+                raise InputError(self.location, "format", f"written by an incompatible version (format {fmt!r}; this "
+                                                          f"code reads {STORE_FORMAT!r}): rerun the sweep into a new store")
         elif not writable:
             raise InputError(self.location, where, "no result store here (run a sweep first)")
         elif self.url is not None:

@@ -34,7 +34,7 @@ from dalewm.planning.solver_configs import CEMConfig
 from dalewm.planning.solvers import SolverConfig, is_sampling, needs_gradient
 from dalewm.planning.evaluation import EvaluationConfig
 from dalewm.planning.references import REFERENCES, ROLES
-from dalewm.training.config import TrainSettings
+from dalewm.training.config import TrainConfig, TrainSettings
 
 # SPEC section 5 (dalewm.model.config.VARIANTS): every weight is passed explicitly to training, so a
 # job's id states the objective it trains with. Only these three can be swept.
@@ -368,6 +368,7 @@ def parse_sweep(data: Any, where: str, preset_override: str | None = None) -> Sw
         if status[t] is not None:
             raise InputError(where, "task" if sweep.task is not None else "tasks", f"task {t!r} {status[t]}")
     _check_dataset(sweep, where)
+    _check_train(sweep, where)
     _check_variants(sweep, where)
     _check_solvers(sweep, where)
     _check_diagnostics(sweep, where)
@@ -402,6 +403,15 @@ def _check_dataset(sweep: Sweep, where: str) -> None:
     if d.resolution is not None and d.resolution != preset_resolution(sweep.preset):
         raise InputError(where, "dataset.resolution", f"{d.resolution} px, but preset {sweep.preset} trains on "
                                                       f"{preset_resolution(sweep.preset)} px (leave it out)")
+
+
+def _check_train(sweep: Sweep, where: str) -> None:
+    """The training settings against the preset they resolve with (a batch the devices cannot split), here
+    rather than when the job graph resolves the preset (``orchestrator.job_graph.resolve_preset``)."""
+    try:
+        TrainConfig(**sweep.train.settings().model_dump(), preset=sweep.preset, dataset="", out="")
+    except ValidationError as exc:
+        raise input_error(where, exc, prefix="train", model=TrainConfig) from None
 
 
 def _check_variants(sweep: Sweep, where: str) -> None:

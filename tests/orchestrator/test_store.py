@@ -67,10 +67,13 @@ def test_a_failed_record_is_replaced_by_its_rerun(tmp_path):
 def test_incompatible_unwritable_and_foreign_stores_are_refused(tmp_path):
     old = tmp_path / "old"
     old.mkdir()
-    (old / "zarr.json").write_text(json.dumps({"zarr_format": 3, "node_type": "group",
-                                               "attributes": {"format": "dalewm-results/0"}}))
-    with pytest.raises(InputError, match="incompatible version"):
-        ResultStore(old, writable=True)
+    for fmt in ("dalewm-results/0", "dalewm-results/4"):   # 4: training job ids held preset names (format 5)
+        (old / "zarr.json").write_text(json.dumps({"zarr_format": 3, "node_type": "group",
+                                                   "attributes": {"format": fmt}}))
+        with pytest.raises(InputError, match="incompatible version") as refused:
+            ResultStore(old, writable=True)
+        assert refused.value.field == "format" and f"format {fmt!r}" in str(refused.value)
+        assert str(refused.value).endswith("rerun the sweep into a new store") and "\n" not in str(refused.value)
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("mine")

@@ -302,3 +302,10 @@ def test_a_sweep_chooses_its_solver_and_bad_solver_settings_are_refused():
         with pytest.raises(InputError) as info:
             parse_sweep({**BASE, "evaluate": {"solver": solver}}, "t.yaml")  # references default to all three
         assert part in info.value.field, info.value
+
+
+def test_training_settings_the_preset_does_not_fit_are_refused_in_the_sweep_file():
+    error = refused({**BASE, "train": {**BASE["train"], "devices": 3}}, "train.devices")
+    assert "tiny preset's batch of 32" in error.reason   # the preset's batch, resolved before the job graph
+    assert parsed(train={**BASE["train"], "devices": 3, "batch_size": 30}).train.devices == 3
+    assert parsed(train={**BASE["train"], "devices": 2}).train.devices == 2
