@@ -135,9 +135,10 @@ def build_inputs(args, tmp: Path) -> tuple[str, str]:
     if checkpoint is None:
         from dalewm.train import fit
         from dalewm.training.config import TrainConfig
+        from dalewm.model.objective import VARIANTS
 
         t0 = time.perf_counter()
-        result = fit(TrainConfig(dataset=dataset, out=str(tmp / "ckpt"), variant="dalewm", preset="small", epochs=1,
+        result = fit(TrainConfig(dataset=dataset, out=str(tmp / "ckpt"), objective=VARIANTS["dalewm"], preset="small", epochs=1,
                                  max_steps_per_epoch=max(1, args.train_steps), max_val_steps=0, device="cpu",
                                  threads=args.threads))
         checkpoint = str(result.checkpoints[1])

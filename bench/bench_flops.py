@@ -36,6 +36,7 @@ def train_flops_per_clip(preset: str, work: Path) -> float:
     from dalewm.data.collect import CollectConfig, chunk_indices, collect_range, write_dataset  # noqa: PLC0415
     from dalewm.model.config import PRESETS as MODEL_PRESETS  # noqa: PLC0415
     from dalewm.train import TrainConfig  # noqa: PLC0415
+    from dalewm.model.objective import VARIANTS  # noqa: PLC0415
 
     res = MODEL_PRESETS[preset].resolution
     data = work / f"pusht{res}"
@@ -43,7 +44,7 @@ def train_flops_per_clip(preset: str, work: Path) -> float:
     write_dataset(cfg, data, ((i, collect_range(cfg, i)) for i in chunk_indices(20, 8)), overwrite=True)
     per_clip = []
     for b in BATCHES:
-        t = TrainConfig(dataset=str(data), out=str(work / "T"), preset=preset, variant="dalewm", batch_size=b,
+        t = TrainConfig(dataset=str(data), out=str(work / "T"), preset=preset, objective=VARIANTS["dalewm"], batch_size=b,
                         device="cpu")
         model, sigreg, batch, _ = g._batch_and_model(t, data, torch.device("cpu"))
         per_clip.append(g.count_step_flops(model, sigreg, batch, torch.device("cpu"), "32") / b)

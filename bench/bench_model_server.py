@@ -61,7 +61,8 @@ def model_spec(args, ds) -> dict:
     if args.model == "oracle":
         return {"kind": "oracle", "task": "tworoom", "dataset": str(ds.path)}
     from dalewm.data.dataset import split_episodes
-    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.config import PRESETS
+    from dalewm.model.objective import VARIANTS
     from dalewm.model.latent_world_model import LatentWorldModel
     from dalewm.model.world_model import LeWorldModel
 

@@ -81,6 +81,7 @@ def child(args) -> dict:
     from dalewm.planning.cem import CEMConfig
     from dalewm.planning.planner import plan_requests
     from dalewm.train import TrainConfig
+    from dalewm.model.objective import VARIANTS
     from dalewm.training.data import train_loader
 
     torch.set_num_threads(1)
@@ -89,8 +90,8 @@ def child(args) -> dict:
            "probe": numerics.probe_child()}
 
     # training: the step's FLOPs once, then its clips per CPU-second
-    cfg = TrainConfig(dataset=args.child, out="unused", preset=args.train_preset, variant="dalewm")
-    mcfg, weights = cfg.world_model_config(), cfg.weights()
+    cfg = TrainConfig(dataset=args.child, out="unused", preset=args.train_preset, objective=VARIANTS["dalewm"])
+    mcfg, weights = cfg.world_model_config(), cfg.objective
     ds = open_dataset(args.child)
     split = split_episodes(ds.num_episodes, seed=0)
     clips = ClipDataset(ds, split.train, ds.norm_stats(split.train))

@@ -95,7 +95,8 @@ def matmul_rate(device: torch.device, n: int = 2048, reps: int = 6) -> tuple[flo
 
 
 def build_model(preset: str, device: torch.device, raw_action_dim: int = 2):
-    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.config import PRESETS
+    from dalewm.model.objective import VARIANTS
     from dalewm.model.latent_world_model import LatentWorldModel
     from dalewm.model.world_model import LeWorldModel
 

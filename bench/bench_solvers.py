@@ -79,7 +79,8 @@ def shortened(cfg, rounds: int | None):
 def build_model(preset: str):
     """An untrained DA-LeWM whose AdaLN-zero modulations get Linear's default start (non-zero), so the
     actions change the rollout as in a trained model."""
-    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.config import PRESETS
+    from dalewm.model.objective import VARIANTS
     from dalewm.model.latent_world_model import LatentWorldModel
     from dalewm.model.world_model import LeWorldModel
 

@@ -42,6 +42,7 @@ from dalewm.model.sigreg import SIGReg  # noqa: E402
 from dalewm.model.parameters import parameter_counts
 from dalewm.model.world_model import LeWorldModel  # noqa: E402
 from dalewm.train import TrainConfig, fit  # noqa: E402
+from dalewm.model.objective import VARIANTS  # noqa: E402
 from dalewm.training.data import train_loader  # noqa: E402
 from dalewm.training.schedule import warmup_cosine  # noqa: E402
 from results_file import add_results_argument, write_results  # noqa: E402
@@ -56,7 +57,7 @@ def collect(task: str, resolution: int, episodes: int, root: Path) -> Path:
 
 def lightning_rates(dataset: Path, preset: str, variant: str, steps: int, out: Path) -> tuple[float, float]:
     """(clips per wall second, clips per CPU second) of fit's second epoch."""
-    cfg = TrainConfig(dataset=str(dataset), out=str(out), preset=preset, variant=variant, epochs=2,
+    cfg = TrainConfig(dataset=str(dataset), out=str(out), preset=preset, objective=VARIANTS[variant], epochs=2,
                       max_steps_per_epoch=steps, max_val_steps=0, device="cpu", overwrite=True,
                       bn_recalibration_batches=0)
     result = fit(cfg)
@@ -67,8 +68,8 @@ def lightning_rates(dataset: Path, preset: str, variant: str, steps: int, out: P
 
 def plain_rates(dataset: Path, preset: str, variant: str, steps: int) -> tuple[float, float]:
     """The same training step without Lightning: same model, batches, optimiser, schedule and clipping."""
-    cfg = TrainConfig(dataset=str(dataset), out="unused", preset=preset, variant=variant)
-    mcfg, weights = cfg.world_model_config(), cfg.weights()
+    cfg = TrainConfig(dataset=str(dataset), out="unused", preset=preset, objective=VARIANTS[variant])
+    mcfg, weights = cfg.world_model_config(), cfg.objective
     ds = open_dataset(dataset)
     split = split_episodes(ds.num_episodes, seed=0)
     clips = ClipDataset(ds, split.train, ds.norm_stats(split.train))

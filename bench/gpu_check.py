@@ -379,6 +379,7 @@ def part_train(args, device, work: Path, rec: dict) -> dict:
 
     from dalewm.model.config import PRESETS
     from dalewm.train import TrainConfig, fit
+    from dalewm.model.objective import VARIANTS
 
     sizes = args.sizes
     preset = sizes["preset"]
@@ -386,7 +387,7 @@ def part_train(args, device, work: Path, rec: dict) -> dict:
     rec["settings"] = {k: sizes[k] for k in ("preset", "policy", "episodes", "max_steps", "epochs", "steps",
                                              "val_steps", "bn_batches")} | {"variant": "dalewm", "task": TASK}
     rec["collect"] = collect(sizes, resolution, work / TASK)
-    tcfg = TrainConfig(dataset=rec["collect"]["path"], out=str(work / "train"), preset=preset, variant="dalewm",
+    tcfg = TrainConfig(dataset=rec["collect"]["path"], out=str(work / "train"), preset=preset, objective=VARIANTS["dalewm"],
                        epochs=sizes["epochs"], max_steps_per_epoch=sizes["steps"], max_val_steps=sizes["val_steps"],
                        bn_recalibration_batches=sizes["bn_batches"], device=device.type, seed=0, overwrite=True)
     t0 = time.perf_counter()

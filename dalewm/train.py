@@ -205,7 +205,7 @@ class _Inputs:
 
 def _check_inputs(cfg: TrainConfig) -> _Inputs:
     check_logger(cfg.logger)
-    weights, mcfg = cfg.weights(), cfg.world_model_config()
+    mcfg = cfg.world_model_config()
     ds = open_dataset(cfg.dataset)
     if ds.resolution != mcfg.resolution:
         raise InputError(cfg.dataset, "resolution",
@@ -226,7 +226,7 @@ def _check_inputs(cfg: TrainConfig) -> _Inputs:
     except ValueError:
         val_clips = None  # held-out episodes too short for a clip: no validation loss
     device, precision = _device_and_precision(cfg)
-    model = LeWorldModel(mcfg, ds.raw_action_dim, weights, seed=cfg.seed)
+    model = LeWorldModel(mcfg, ds.raw_action_dim, cfg.objective, seed=cfg.seed)
     if cfg.init_from is not None:
         initialise_from(model, load_checkpoint(cfg.init_from))
     return _Inputs(ds, split, stats, train_clips, val_clips, model, device, precision)
@@ -234,7 +234,7 @@ def _check_inputs(cfg: TrainConfig) -> _Inputs:
 
 def fit(cfg: TrainConfig, on_epoch: Callable[[dict], None] | None = None,
         on_progress: Callable[[dict], None] | None = None) -> TrainResult:
-    """Train ``cfg.variant`` on ``cfg.dataset``; ``on_epoch(row)`` is called with each epoch's summary row,
+    """Train ``cfg.objective`` on ``cfg.dataset``; ``on_epoch(row)`` is called with each epoch's summary row,
     ``on_progress({epoch, epochs, step, steps, loss})`` every few seconds (``ProgressReports``)."""
     inputs = _check_inputs(cfg)
     out, state = _prepare_out(cfg)  # only now, after every input check, is anything in ``out`` replaced
@@ -292,8 +292,8 @@ def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, state: Path | None,
 
     ds, split, stats, model = inputs.ds, inputs.split, inputs.stats, inputs.model
     train_clips, val_clips, device, precision = inputs.train_clips, inputs.val_clips, inputs.device, inputs.precision
-    weights, mcfg = model.weights, model.cfg
-    sigreg = SIGReg(seed=stream_seed(cfg.seed, "sigreg"), over_processes=world > 1) if weights.lambda_sig > 0 else None
+    objective, mcfg = model.objective, model.cfg
+    sigreg = SIGReg(seed=stream_seed(cfg.seed, "sigreg"), over_processes=world > 1) if objective.lambda_sig > 0 else None
     if world > 1:
         use_global_batchnorm(model)
     loader = train_loader(train_clips, mcfg.batch_size, stream_seed(cfg.seed, "data"), cfg.num_workers,
@@ -304,7 +304,7 @@ def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, state: Path | None,
     module = WorldModelModule(model, sigreg, lr=mcfg.lr, weight_decay=mcfg.weight_decay, warmup_steps=warmup_steps,
                               total_steps=total_steps)
     resolved = {
-        "model": mcfg.to_dict(), "weights": weights.to_dict(), "task": ds.task, "dataset": ds.identity(),
+        "model": mcfg.to_dict(), "weights": objective.weights, "task": ds.task, "dataset": ds.identity(),
         "raw_action_dim": ds.raw_action_dim, "train_clips": len(train_clips),
         "val_clips": len(val_clips) if val_clips is not None else 0, "steps_per_epoch": steps_per_epoch,
         "total_schedule_steps": total_steps, "warmup_steps": warmup_steps, "device": device, "precision": precision,
@@ -321,7 +321,7 @@ def _train(cfg: TrainConfig, inputs: _Inputs, out: Path, state: Path | None,
                                   "total_schedule_steps": total_steps, "device": device, "precision": precision}
 
     def save(epoch: int, global_step: int, means: dict) -> Path:
-        return save_checkpoint(checkpoint_path(out, epoch), model, preset=cfg.preset, variant=cfg.variant, norm=stats,
+        return save_checkpoint(checkpoint_path(out, epoch), model, preset=cfg.preset, norm=stats,
                                dataset=ds.identity(), task=ds.task, epoch=epoch, global_step=global_step,
                                train=train_meta, split=split.to_dict(),
                                sigreg_state=sigreg.state() if sigreg is not None else None, losses=means)
@@ -404,8 +404,7 @@ def _result(cfg: TrainConfig, resolved: dict, recorder: EpochRecorder, out: Path
     clips = sum(int(r["clips"]) for r in rows)
     train_time = sum(int(r["clips"]) / max(1e-9, float(r["clips_per_second"])) for r in rows)
     stage = StageResult("train", attrs={
-        "variant": cfg.variant, "preset": cfg.preset, "alpha": resolved["weights"]["alpha"],
-        "beta": resolved["weights"]["beta"], "lambda_sig": resolved["weights"]["lambda_sig"], "seed": cfg.seed,
+        **cfg.objective.to_dict(), "preset": cfg.preset, "seed": cfg.seed,
         "split_seed": cfg.split_seed, "task": resolved["task"], "dataset": resolved["dataset"],
         "code_version": resolved["code_version"], "wall_seconds": wall, "numerics": resolved["numerics"],
         "checkpoints": {str(e): str(p) for e, p in recorder.checkpoints.items()},

@@ -10,13 +10,13 @@ metric's own units with the observed std.
 from __future__ import annotations
 
 from orchestrator.stats import min_detectable_effect
-from orchestrator.sweep import Sweep, variant_settings
+from orchestrator.sweep import Sweep, objectives
 
 
 def family_size(sweep: Sweep) -> int:
     """Tests in one task's Holm family: primary endpoints x arms other than the baseline."""
-    arms = sum(len(variant_settings(v, grid)) for v, grid in sweep.variants.items())
-    baseline_arms = len(variant_settings(sweep.baseline, sweep.variants.get(sweep.baseline)))
+    arms = sum(len(objectives(v, grid)) for v, grid in sweep.variants.items())
+    baseline_arms = len(objectives(sweep.baseline, sweep.variants.get(sweep.baseline)))
     return len(sweep.analysis.primary) * max(0, arms - baseline_arms)
 
 

@@ -33,13 +33,14 @@ from dalewm.config import Config
 from dalewm.data.collect import CollectConfig
 from dalewm.diagnostics.config import DIAGNOSTICS, SOLVER_DIAGNOSTICS, DiagnosticsConfig
 from dalewm.model.config import ModelConfig
+from dalewm.model.objective import Objective
 from dalewm.planning.solver_configs import CEMConfig
 from dalewm.planning.solvers import SolverConfig
 from dalewm.planning.evaluation import EvaluationConfig
 from dalewm.training.config import TrainConfig, TrainSettings
 from orchestrator.store_format import STORE_FORMAT
-from orchestrator.sweep import (DEFAULT_POLICY, AnalysisSection, VARIANT_WEIGHTS, WEIGHT_NAMES, Sweep, dataset_value,
-                                preset_resolution, unfit, variant_settings)
+from orchestrator.sweep import (DEFAULT_POLICY, AnalysisSection, Sweep, dataset_value, objectives, preset_resolution,
+                                unfit)
 
 
 class JobKind(StrEnum):
@@ -50,47 +51,12 @@ class JobKind(StrEnum):
     AGGREGATE = "aggregate"
 
 
-class Arm(Config):
-    """What a training job trains: a variant and its complete loss weights (SPEC section 5)."""
+class TrainJob(TrainSettings):
+    """A training job: the sweep's TrainSettings for one arm (its objective), training seed and dataset,
+    with the settings the preset decides resolved to numbers (``resolve_preset``)."""
 
-    variant: str
-    """lewm | no_sigreg | inverse_only | all_heads | dalewm"""
-    lambda_sig: float
-    """SIGReg weight"""
-    alpha: float
-    """inverse-head weight"""
-    beta: float
-    """goal-action-head weight"""
-    reward: float
-    """reward-head weight"""
-    value: float
-    """value-head weight"""
-
-    @property
-    def weights(self) -> dict[str, float]:
-        return {k: getattr(self, k) for k in WEIGHT_NAMES}
-
-    @property
-    def overrides(self) -> dict[str, float]:
-        """The weights that differ from the variant's defaults."""
-        base = VARIANT_WEIGHTS[self.variant]
-        return {k: v for k, v in self.weights.items() if float(v) != float(base[k])}
-
-    @property
-    def label(self) -> str:
-        """``variant`` or ``variant(beta=0.03)``: a display name (never parsed back; the fields are the values)."""
-        diff = [f"{k}={v:g}" for k, v in self.overrides.items()]
-        return f"{self.variant}({','.join(diff)})" if diff else self.variant
-
-    def sort_key(self) -> tuple:
-        """Variants in the SPEC's order, each variant's settings by their weights."""
-        return (list(VARIANT_WEIGHTS).index(self.variant), tuple(self.weights.values()))
-
-
-class TrainJob(TrainSettings, Arm):
-    """A training job: the sweep's TrainSettings for one arm (its fields), training seed and dataset, with
-    the settings the preset decides resolved to numbers (``resolve_preset``)."""
-
+    objective: Objective
+    """the variant and its loss weights: one grid point of the sweep's ``variants``"""
     task: str
     dataset: str
     """the collect job whose dataset is trained on"""
@@ -103,15 +69,10 @@ class TrainJob(TrainSettings, Arm):
     seed: int
     split_seed: int
 
-    @property
-    def arm(self) -> Arm:
-        return Arm(**{k: getattr(self, k) for k in Arm.model_fields})
-
     def train_config(self, dataset: str, out: str) -> TrainConfig:
         """The TrainConfig a worker trains with: these settings on ``dataset`` into ``out``."""
         return TrainConfig(**{k: getattr(self, k) for k in TrainSettings.model_fields}, dataset=dataset, out=out,
-                           variant=self.variant, alpha=self.alpha, beta=self.beta, lambda_sig=self.lambda_sig,
-                           preset=self.preset, seed=self.seed, split_seed=self.split_seed)
+                           objective=self.objective, preset=self.preset, seed=self.seed, split_seed=self.split_seed)
 
 
 class EvaluateJob(EvaluationConfig):
@@ -280,11 +241,11 @@ def expand(sweep: Sweep) -> JobGraph:
             max_steps=_max_steps(dataset_value(d.max_steps, task), task)), (), f"{task} data")
         jobs.append(collect)
         for variant, grid in sweep.variants.items():
-            for weights in variant_settings(variant, grid):
+            for objective in objectives(variant, grid):
                 for seed in sweep.train.seeds:
-                    config = TrainJob(**settings.model_dump(), task=task, dataset=collect.id, variant=variant,
-                                      **weights, preset=sweep.preset, model=model, seed=seed, split_seed=d.split_seed)
-                    train = _make(JobKind.TRAIN, config, (collect.id,), f"{task} {config.arm.label} s{seed}")
+                    config = TrainJob(**settings.model_dump(), objective=objective, task=task, dataset=collect.id,
+                                      preset=sweep.preset, model=model, seed=seed, split_seed=d.split_seed)
+                    train = _make(JobKind.TRAIN, config, (collect.id,), f"{task} {objective.label} s{seed}")
                     jobs.append(train)
                     for job in checkpoint_jobs(sweep, train):
                         jobs.append(job)
@@ -309,8 +270,8 @@ def checkpoint_jobs(sweep: Sweep, train: Job) -> list[Job]:
     of the grid that plans the arm, one diagnose job per ``Sweep.diagnose_configs`` entry."""
     c: TrainJob = train.config
     grid = sweep.solvers
-    solvers = [s for s in grid if unfit(s, c.arm.weights) is None]
-    diagnostics = sweep.diagnose_configs(c.arm.weights) if sweep.diagnostics.run else []
+    solvers = [s for s in grid if unfit(s, c.objective) is None]
+    diagnostics = sweep.diagnose_configs(c.objective) if sweep.diagnostics.run else []
     stage_solvers = [d.solver for d in diagnostics]
     out = []
     for epoch in sweep.train.checkpoint_epochs():

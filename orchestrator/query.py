@@ -33,10 +33,10 @@ from dalewm.errors import InputError
 from orchestrator.stats import (ACROSS_SEEDS, MCNEMAR, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, Comparison,
                                 PairingError, adjust_family, compare_table, seeds_of, split_key, summarize)
 from orchestrator.store import DONE, ResultStore
-from orchestrator.job_graph import Arm, canonical_json, is_reference_job, solver_labels
-from orchestrator.sweep import WEIGHT_NAMES
+from dalewm.model.objective import WEIGHT_FIELDS, Objective
+from orchestrator.job_graph import canonical_json, is_reference_job, solver_labels
 
-WEIGHT_COLUMNS = {name: f"{name}_weight" if name in ("reward", "value") else name for name in WEIGHT_NAMES}
+WEIGHT_COLUMNS = {name: f"{name}_weight" if name in ("reward", "value") else name for name in WEIGHT_FIELDS}
 """loss weight -> its column: ``reward`` and ``value`` are also metric names (the value probe) and the
 ``value`` column, so their weights are ``reward_weight`` and ``value_weight``."""
 COLUMNS = ("sweep", "task", "variant", "arm", "alpha", "beta", "lambda_sig", "reward_weight", "value_weight",
@@ -57,7 +57,7 @@ class Unit:
     variant: str
     arm: str
     weights: dict
-    arm_value: Arm | None   # the trained arm (variant and weights); None for a reference
+    arm_value: Objective | None   # the trained arm (variant and weights); None for a reference
     train_seed: int | None
     preset: str
     epoch: int | None
@@ -114,7 +114,7 @@ def primary_solver(sweep: dict, coordinates: dict[str, str] | None = None) -> st
     grid that plans the baseline variant (its first evaluate job in expansion order), else the first
     CEM-stage solver of the baseline's diagnoses; None when it planned nothing."""
     coordinates = solver_coordinates(sweep["jobs"]) if coordinates is None else coordinates
-    variant = {j["id"]: j["config"]["variant"] for j in sweep["jobs"] if j["kind"] == "train"}
+    variant = {j["id"]: j["config"]["objective"]["variant"] for j in sweep["jobs"] if j["kind"] == "train"}
     for kind in ("evaluate", "diagnose"):
         for job in sweep["jobs"]:
             if job["kind"] == kind and job["id"] in coordinates and not is_reference_job(job) \
@@ -146,8 +146,8 @@ def _units(store: ResultStore) -> list[tuple[Unit, dict, dict]]:
                 continue
             train = job if job["kind"] == "train" else jobs[job["config"]["train"]]
             c = train["config"]
-            arm = Arm(variant=c["variant"], **{k: c[k] for k in WEIGHT_NAMES})
-            unit = Unit(sweep["name"], c["task"], c["variant"], arm.label, arm.weights, arm,
+            arm = Objective(**c["objective"])
+            unit = Unit(sweep["name"], c["task"], arm.variant, arm.label, arm.weights, arm,
                         int(c["seed"]), c["preset"], job["config"].get("epoch"), solver)
             out.append((unit, job, rec))
     return out
@@ -159,7 +159,7 @@ def reference_arm(config: dict) -> str:
     return config["reference"] if sigma is None else f"{config['reference']}(sigma={float(sigma):g})"
 
 
-def arm_values(store: ResultStore) -> dict[str, Arm]:
+def arm_values(store: ResultStore) -> dict[str, Objective]:
     """Arm label -> the arm's values (variant and weights), for every trained arm in the store: what
     compare and report select and order arms by, so that no label is parsed."""
     return {unit.arm: unit.arm_value for unit, _, _ in _units(store) if unit.arm_value is not None}

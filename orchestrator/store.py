@@ -2,7 +2,7 @@
 
 Layout (see ``LAYOUT`` for the text of docs/results-store.md)::
 
-    STORE/zarr.json                      root group; attrs.format = STORE_FORMAT ("dalewm-results/5")
+    STORE/zarr.json                      root group; attrs.format = STORE_FORMAT ("dalewm-results/6")
     STORE/jobs/<job id>/zarr.json        one group per finished or failed job: attrs = the job record
     STORE/jobs/<job id>/<stage>/...      one group per StageResult: arrays with dimension_names,
                                          attrs.metrics {name: {value, n[, per_unit]}}, attrs.result_attrs

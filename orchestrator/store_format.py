@@ -7,4 +7,6 @@ and the job graph (every job id hashes it) read, so neither imports the other fo
 # evaluation names its solver (``solver: {kind, ...}`` instead of ``cem``) and whether it warm-starts.
 # 5: a training job holds its preset resolved (``model``: the preset's values with the job's learning
 # rate, batch size and weight decay), so an edited preset gives new ids instead of reusing checkpoints.
-STORE_FORMAT = "dalewm-results/5"
+# 6: a training job holds its objective whole (``objective: {variant, lambda_sig, alpha, beta, reward,
+# value}``, dalewm.model.objective) in place of six flat fields.
+STORE_FORMAT = "dalewm-results/6"

@@ -29,18 +29,14 @@ from dalewm.config import Config
 from dalewm.diagnostics.config import DIAGNOSTICS, SOLVER_DIAGNOSTICS, DiagnosticsConfig
 from dalewm.envs import TASK_NAMES
 from dalewm.errors import InputError, input_error
-from dalewm.model.config import PRESETS, VARIANTS, resolve_weights
+from dalewm.errors import field_named
+from dalewm.model.config import PRESETS
+from dalewm.model.objective import SWEEPABLE, VARIANT_NAMES, Objective
 from dalewm.planning.solver_configs import CEMConfig
 from dalewm.planning.solvers import SolverConfig, is_sampling, needs_gradient
 from dalewm.planning.evaluation import EvaluationConfig
 from dalewm.planning.references import REFERENCES, ROLES
 from dalewm.training.config import TrainConfig, TrainSettings
-
-# SPEC section 5 (dalewm.model.config.VARIANTS): every weight is passed explicitly to training, so a
-# job's id states the objective it trains with. Only these three can be swept.
-WEIGHT_NAMES = ("lambda_sig", "alpha", "beta", "reward", "value")
-SWEEPABLE = ("alpha", "beta", "lambda_sig")
-VARIANT_WEIGHTS: dict[str, dict[str, float]] = {name: w.to_dict() for name, w in VARIANTS.items()}
 
 # SPEC section 4: who collects each task's data.
 DEFAULT_POLICY = {"pusht": "expert", "tworoom": "expert", "reacher": "random", "cube": "expert"}
@@ -62,14 +58,14 @@ def _one_or_list(value, handler, info):
 SolverGrid = Annotated[SolverConfig | list[SolverConfig], WrapValidator(_one_or_list)]
 
 
-def unfit(solver, weights: dict | None) -> str | None:
-    """Why ``solver`` cannot plan a model, or None: a trained arm (``weights``, SPEC 5's loss weights) or,
-    with None, the oracle (a simulator: no gradient, no heads)."""
-    if weights is None and needs_gradient(solver):
+def unfit(solver, objective: Objective | None) -> str | None:
+    """Why ``solver`` cannot plan a model, or None: a trained arm (its ``objective``) or, with None, the
+    oracle (a simulator: no gradient, no heads)."""
+    if objective is None and needs_gradient(solver):
         return f"the {solver.kind} solver needs a differentiable model, and the oracle plans on the simulator"
-    if solver.goal_start and (weights is None or not weights["beta"] > 0):
+    if solver.goal_start and (objective is None or "goal" not in objective.active_heads()):
         return (f"goal_start starts the {solver.kind} proposal at the goal-action head's actions, and "
-                f"{'the oracle has' if weights is None else 'this arm trains'} no goal-action head")
+                f"{'the oracle has' if objective is None else 'this arm trains'} no goal-action head")
     return None
 
 
@@ -251,7 +247,7 @@ class Sweep(Config):
 
     name: str = Field(pattern=NAME_PATTERN)
     """sweep name (letters, digits, _ . -; at most 64): rows of the result store carry it"""
-    variants: dict[Literal[tuple(VARIANTS)], Grid | None]
+    variants: dict[Literal[VARIANT_NAMES], Grid | None]
     """variant -> parameter grid, e.g. {dalewm: {beta: [0.03, 0.1, 0.3]}}; lists are crossed; {} trains
     nothing: the sweep measures each task's references and noisy-oracle calibration alone (is the task
     solvable, where are the floors, what does a known error score) before any model is trained"""
@@ -287,13 +283,13 @@ class Sweep(Config):
         """The evaluation's solver grid (empty without an evaluation)."""
         return self.evaluate.solvers if self.evaluate is not None else []
 
-    def diagnose_configs(self, weights: dict) -> list[DiagnosticsConfig]:
-        """The DiagnosticsConfig of each diagnose job of a checkpoint trained with ``weights``: one per sampling
+    def diagnose_configs(self, objective: Objective) -> list[DiagnosticsConfig]:
+        """The DiagnosticsConfig of each diagnose job of a checkpoint trained for ``objective``: one per sampling
         solver of the grid that plans it (the first job also runs the diagnostics that use no solver); one
         when the file names diagnostics.solver, when no solver diagnostic runs (then with the first sampling
         solver, whose horizon plan_real's candidates take) or when the grid has no sampling solver (then
         the diagnostics' default solver)."""
-        sampling = [s for s in self.solvers if is_sampling(s) and unfit(s, weights) is None]
+        sampling = [s for s in self.solvers if is_sampling(s) and unfit(s, objective) is None]
         if "solver" in self.diagnostics.model_fields_set or not sampling \
                 or not set(self.diagnostics.run) & set(SOLVER_DIAGNOSTICS):
             return [self.diagnostics.config(sampling[0] if sampling else None)]
@@ -301,7 +297,7 @@ class Sweep(Config):
 
     def diagnostics_config(self) -> DiagnosticsConfig:
         """The first diagnose job's config of the baseline arm (what the pair counts are checked on)."""
-        return self.diagnose_configs(variant_settings(self.baseline, self.variants.get(self.baseline))[0])[0]
+        return self.diagnose_configs(objectives(self.baseline, self.variants.get(self.baseline))[0])[0]
 
 
 def sweep_json_schema() -> dict:
@@ -424,9 +420,10 @@ def _check_variants(sweep: Sweep, where: str) -> None:
             for i, v in enumerate(vals):
                 sub = f"{path}.{key}" + (f"[{i}]" if isinstance(values, list) else "")
                 try:
-                    resolve_weights(name, **{key: float(v)}, where=where)
-                except InputError as exc:
-                    raise InputError(where, sub, exc.reason) from None
+                    Objective.of(name, **{key: float(v)})
+                except ValidationError as exc:
+                    reason = str(exc.errors(include_url=False)[0]["msg"]).removeprefix("Value error, ")
+                    raise InputError(where, sub, field_named(reason, Objective.model_fields)[1]) from None
                 if float(v) == 0.0 and key != "lambda_sig":
                     raise InputError(where, sub, "0 removes the head: use the variant without it instead")
             if len(set(map(float, vals))) != len(vals):
@@ -439,13 +436,13 @@ def _check_variants(sweep: Sweep, where: str) -> None:
         return
     if sweep.baseline not in sweep.variants:
         raise InputError(where, "baseline", f"{sweep.baseline!r} is not one of the sweep's variants")
-    if len(variant_settings(sweep.baseline, sweep.variants[sweep.baseline])) != 1:
+    if len(objectives(sweep.baseline, sweep.variants[sweep.baseline])) != 1:
         raise InputError(where, "baseline", "the baseline variant must have a single parameter setting")
 
 
-def _arms(sweep: Sweep) -> list[tuple[str, dict]]:
-    """(variant, complete weights) of every arm of the sweep."""
-    return [(v, w) for v, grid in sweep.variants.items() for w in variant_settings(v, grid)]
+def _arms(sweep: Sweep) -> list[Objective]:
+    """The objective of every arm of the sweep."""
+    return [o for v, grid in sweep.variants.items() for o in objectives(v, grid)]
 
 
 def _check_solvers(sweep: Sweep, where: str) -> None:
@@ -453,26 +450,26 @@ def _check_solvers(sweep: Sweep, where: str) -> None:
     if sweep.evaluate is None:
         return
     solvers, arms = sweep.solvers, _arms(sweep)
-    for variant, weights in arms:
-        why = [unfit(s, weights) for s in solvers]
+    for arm in arms:
+        why = [unfit(s, arm) for s in solvers]
         if all(why):
-            raise InputError(where, "evaluate.solver", f"no solver plans variant {variant}: {why[0]}")
+            raise InputError(where, "evaluate.solver", f"no solver plans variant {arm.variant}: {why[0]}")
     oracle = "oracle" in sweep.evaluate.references
     for i, s in enumerate(solvers):
-        if arms and all(unfit(s, w) for _, w in arms) and (not oracle or unfit(s, None)):
+        if arms and all(unfit(s, arm) for arm in arms) and (not oracle or unfit(s, None)):
             path = f"evaluate.solver[{i}]" if isinstance(sweep.evaluate.solver, list) else "evaluate.solver"
-            raise InputError(where, path, f"plans nothing in this sweep: {unfit(s, arms[0][1])}")
+            raise InputError(where, path, f"plans nothing in this sweep: {unfit(s, arms[0])}")
 
 
 def _check_diagnostics(sweep: Sweep, where: str) -> None:
     """The resolved diagnostics of every arm validate, and a file's own solver plans every arm."""
     d = sweep.diagnostics
     own = "solver" in d.model_fields_set
-    for variant, weights in _arms(sweep):
-        if own and unfit(d.solver, weights):
-            raise InputError(where, "diagnostics.solver", f"cannot plan variant {variant}: {unfit(d.solver, weights)}")
+    for arm in _arms(sweep):
+        if own and unfit(d.solver, arm):
+            raise InputError(where, "diagnostics.solver", f"cannot plan variant {arm.variant}: {unfit(d.solver, arm)}")
         try:
-            sweep.diagnose_configs(weights)
+            sweep.diagnose_configs(arm)
         except ValidationError as exc:
             raise input_error(where, exc, prefix="diagnostics") from None
 
@@ -573,15 +570,9 @@ def dataset_value(value, task: str):
     return value.get(task) if isinstance(value, dict) else value
 
 
-def variant_settings(variant: str, grid: dict | None) -> list[dict[str, float | None]]:
-    """The grid's points as complete weight settings (defaults of SPEC 5 filled in), in file order."""
-    base = dict(VARIANT_WEIGHTS[variant])
+def objectives(variant: str, grid: dict | None) -> list[Objective]:
+    """The grid's points (lists are crossed, in file order) as the objectives they train: the variant's
+    defaults with each point's weights."""
     grid = grid or {}
-    keys = list(grid)
-    lists = [grid[k] if isinstance(grid[k], list) else [grid[k]] for k in keys]
-    out = []
-    for combo in itertools.product(*lists):
-        point = dict(base)
-        point.update({k: float(v) for k, v in zip(keys, combo)})
-        out.append(point)
-    return out
+    lists = [grid[k] if isinstance(grid[k], list) else [grid[k]] for k in grid]
+    return [Objective.of(variant, **dict(zip(grid, point))) for point in itertools.product(*lists)]

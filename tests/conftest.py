@@ -70,7 +70,8 @@ def perturbed_tiny_lewm(seed: int = 0):
     """
     import torch
 
-    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.config import PRESETS
+    from dalewm.model.objective import VARIANTS
     from dalewm.model.latent_world_model import LatentWorldModel
     from dalewm.model.world_model import LeWorldModel
 

@@ -28,7 +28,8 @@ import torch
 
 from dalewm.data.normalization import NormStats
 from dalewm.errors import InputError
-from dalewm.model.config import LossWeights, ModelConfig
+from dalewm.model.config import ModelConfig
+from dalewm.model.objective import Objective
 from dalewm.model.latent_world_model import LatentWorldModel
 from dalewm.model.world_model import LeWorldModel
 from dalewm.version import code_version
@@ -39,7 +40,7 @@ REQUIRED = ("format", "model_config", "preset", "variant", "weights", "train", "
             "resolution", "raw_action_dim", "frameskip", "epoch", "global_step", "code_version", "state_dict")
 
 
-def save_checkpoint(path: str | os.PathLike, model: LeWorldModel, *, preset: str, variant: str, norm: NormStats,
+def save_checkpoint(path: str | os.PathLike, model: LeWorldModel, *, preset: str, norm: NormStats,
                     dataset: dict, task: str, epoch: int, global_step: int, train: dict,
                     split: dict | None = None, sigreg_state: torch.Tensor | None = None,
                     losses: dict[str, float] | None = None) -> Path:
@@ -49,8 +50,8 @@ def save_checkpoint(path: str | os.PathLike, model: LeWorldModel, *, preset: str
         "format": FORMAT,
         "model_config": model.cfg.to_dict(),
         "preset": preset,
-        "variant": variant,
-        "weights": model.weights.to_dict(),
+        "variant": model.objective.variant,
+        "weights": model.objective.weights,
         "train": dict(train),
         "norm": norm.to_dict(),
         "split": split,
@@ -94,8 +95,7 @@ class Checkpoint:
     task: str
     resolution: int
     preset: str
-    variant: str
-    weights: LossWeights
+    objective: Objective
     epoch: int
     global_step: int
     norm: NormStats
@@ -110,16 +110,8 @@ class Checkpoint:
     _model: LeWorldModel | None = field(default=None, repr=False)
 
     @property
-    def alpha(self) -> float:
-        return self.weights.alpha
-
-    @property
-    def beta(self) -> float:
-        return self.weights.beta
-
-    @property
-    def lambda_sig(self) -> float:
-        return self.weights.lambda_sig
+    def variant(self) -> str:
+        return self.objective.variant
 
     @property
     def model_config(self) -> ModelConfig:
@@ -229,12 +221,12 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
         raise _fail(path, missing[0], "missing from the checkpoint")
     try:
         cfg = ModelConfig.from_dict(payload["model_config"])
-        weights = LossWeights(**payload["weights"])
+        objective = Objective(variant=payload["variant"], **payload["weights"])
         norm = NormStats.from_dict(payload["norm"])
     except (TypeError, ValueError, KeyError) as exc:
         raise _fail(path, "model_config", f"invalid configuration ({exc})") from exc
     with torch.device("meta"):
-        model = LeWorldModel(cfg, int(payload["raw_action_dim"]), weights, seed=int(payload["train"].get("seed", 0)),
+        model = LeWorldModel(cfg, int(payload["raw_action_dim"]), objective, seed=int(payload["train"].get("seed", 0)),
                              frameskip=int(payload["frameskip"]))
     state = payload["state_dict"]
     try:
@@ -252,7 +244,7 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     model = model.to(map_location)
     return Checkpoint(
         path=path, task=str(payload["task"]), resolution=int(payload["resolution"]), preset=str(payload["preset"]),
-        variant=str(payload["variant"]), weights=weights, epoch=int(payload["epoch"]),
+        objective=objective, epoch=int(payload["epoch"]),
         global_step=int(payload["global_step"]), norm=norm, dataset=dict(payload["dataset"]),
         config={"model": cfg.to_dict(), "train": dict(payload["train"])},
         raw_action_dim=int(payload["raw_action_dim"]), frameskip=int(payload["frameskip"]),

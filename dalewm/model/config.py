@@ -1,8 +1,8 @@
-"""Model presets (sizes and their optimiser settings) and the five training variants with their weights.
+"""Model presets: the sizes of the world model and the optimiser settings that go with them.
 
 ``paper`` is the configuration of the paper's appendix A (LeWM's backbone); ``small`` is sized for CPU
-experiments at 64 px and ``tiny`` for tests at 32 px. A variant fixes which auxiliary heads exist and
-their default loss weights; ``alpha``, ``beta`` and ``lambda_sig`` can be overridden (the sweeps do).
+experiments at 64 px and ``tiny`` for tests at 32 px. What a model is trained for (its variant and loss
+weights) is ``dalewm.model.objective.Objective``.
 """
 
 from __future__ import annotations
@@ -85,68 +85,8 @@ PRESETS: dict[str, ModelConfig] = {
     ),
 }
 
-HEAD_NAMES: tuple[str, ...] = ("inverse", "goal", "reward", "value")
-
-
-@dataclass(frozen=True)
-class LossWeights:
-    """The objective: loss_pred + lambda_sig SIGReg + alpha inverse + beta goal + reward + value terms."""
-
-    lambda_sig: float
-    alpha: float = 0.0    # inverse-dynamics head
-    beta: float = 0.0     # goal-action head
-    reward: float = 0.0   # legacy reward proxy head (all_heads only)
-    value: float = 0.0    # legacy value proxy head (all_heads only)
-
-    def head(self, name: str) -> float:
-        return {"inverse": self.alpha, "goal": self.beta, "reward": self.reward, "value": self.value}[name]
-
-    def active_heads(self) -> tuple[str, ...]:
-        """The heads that are built and trained: those with a positive weight."""
-        return tuple(h for h in HEAD_NAMES if self.head(h) > 0)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-# The SPEC table. Which heads a variant may have is fixed by its name; the numbers are defaults.
-VARIANTS: dict[str, LossWeights] = {
-    "lewm": LossWeights(lambda_sig=0.09),
-    "no_sigreg": LossWeights(lambda_sig=0.0),
-    "inverse_only": LossWeights(lambda_sig=0.09, alpha=0.1),
-    "all_heads": LossWeights(lambda_sig=0.09, alpha=0.1, beta=0.1, reward=0.05, value=0.01),
-    "dalewm": LossWeights(lambda_sig=0.09, alpha=0.1, beta=0.1),
-}
-
 
 def model_config(preset: str, where: str = "train config") -> ModelConfig:
     if preset not in PRESETS:
         raise InputError(where, "preset", f"unknown preset {preset!r}; known: {', '.join(PRESETS)}")
     return PRESETS[preset]
-
-
-def resolve_weights(variant: str, alpha: float | None = None, beta: float | None = None,
-                    lambda_sig: float | None = None, where: str = "train config") -> LossWeights:
-    """The variant's weights with overrides applied; an override the variant cannot honour is an error.
-
-    ``alpha`` needs a variant with an inverse head, ``beta`` one with a goal-action head, and
-    ``no_sigreg`` keeps lambda_sig = 0 (a positive value would make it another variant).
-    """
-    if variant not in VARIANTS:
-        raise InputError(where, "variant", f"unknown variant {variant!r}; known: {', '.join(VARIANTS)}")
-    base = VARIANTS[variant]
-    for name, value in (("alpha", alpha), ("beta", beta), ("lambda_sig", lambda_sig)):
-        if value is not None and not (float(value) >= 0.0 and float(value) < float("inf")):
-            raise InputError(where, name, f"must be a finite number >= 0, got {value}")
-    if alpha is not None and base.alpha == 0 and alpha > 0:
-        raise InputError(where, "alpha", f"variant {variant} has no inverse head")
-    if beta is not None and base.beta == 0 and beta > 0:
-        raise InputError(where, "beta", f"variant {variant} has no goal-action head")
-    if lambda_sig is not None and variant == "no_sigreg" and lambda_sig > 0:
-        raise InputError(where, "lambda_sig", "variant no_sigreg has no SIGReg term")
-    return LossWeights(
-        lambda_sig=base.lambda_sig if lambda_sig is None else float(lambda_sig),
-        alpha=base.alpha if alpha is None else float(alpha),
-        beta=base.beta if beta is None else float(beta),
-        reward=base.reward, value=base.value,
-    )

@@ -4,18 +4,18 @@ from __future__ import annotations
 
 import torch
 
-from dalewm.model.config import PRESETS, VARIANTS, LossWeights, ModelConfig
+from dalewm.model.config import PRESETS, ModelConfig
+from dalewm.model.objective import VARIANTS, Objective
 from dalewm.model.world_model import BACKBONE_PARTS, LeWorldModel
 
 
-def parameter_counts(cfg: ModelConfig, raw_action_dim: int = 2, weights: LossWeights | None = None) -> dict[str, int]:
+def parameter_counts(cfg: ModelConfig, raw_action_dim: int = 2, objective: Objective | None = None) -> dict[str, int]:
     """Parameters per part, per head and in total (built on the meta device: no memory, no init cost).
 
-    ``weights`` picks the heads (default: all four, as in all_heads).
+    ``objective`` picks the heads (default: all four, as in all_heads).
     """
-    weights = weights or VARIANTS["all_heads"]
     with torch.device("meta"):
-        model = LeWorldModel(cfg, raw_action_dim, weights)
+        model = LeWorldModel(cfg, raw_action_dim, objective or VARIANTS["all_heads"])
     counts = {part: sum(p.numel() for p in getattr(model, part).parameters()) for part in BACKBONE_PARTS}
     counts["backbone"] = sum(counts[p] for p in BACKBONE_PARTS)
     for name, head in model.heads.items():
@@ -34,8 +34,8 @@ def parameter_table(raw_action_dim: int = 2) -> str:
     lines = [f"| part ({raw_action_dim}-D raw actions) | " + " | ".join(PRESETS) + " |",
              "|---|" + "---:|" * len(PRESETS)]
     lines += [f"| {label} | " + " | ".join(f"{counts[p][key]:,}" for p in PRESETS) + " |" for label, key in rows]
-    for variant, weights in VARIANTS.items():
-        totals = [parameter_counts(cfg, raw_action_dim, weights)["total"] for cfg in PRESETS.values()]
+    for variant, objective in VARIANTS.items():
+        totals = [parameter_counts(cfg, raw_action_dim, objective)["total"] for cfg in PRESETS.values()]
         lines.append(f"| total, {variant} | " + " | ".join(f"{t:,}" for t in totals) + " |")
     return "\n".join(lines)
 

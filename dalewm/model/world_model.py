@@ -16,8 +16,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from dalewm.model.config import HEAD_NAMES, LossWeights, ModelConfig
+from dalewm.model.config import ModelConfig
 from dalewm.model.heads import build_head, head_loss
+from dalewm.model.objective import HEAD_NAMES, Objective
 from dalewm.model.pixels import to_encoder_input
 from dalewm.model.predictor import ActionEncoder, Predictor
 from dalewm.model.projector import Projector
@@ -30,12 +31,12 @@ BACKBONE_PARTS = ("encoder", "projector", "action_encoder", "predictor", "pred_p
 
 
 class LeWorldModel(nn.Module):
-    def __init__(self, cfg: ModelConfig, raw_action_dim: int, weights: LossWeights, seed: int = 0,
+    def __init__(self, cfg: ModelConfig, raw_action_dim: int, objective: Objective, seed: int = 0,
                  frameskip: int = FRAMESKIP):
         super().__init__()
         if raw_action_dim < 1:
             raise ValueError(f"raw action dim must be positive, got {raw_action_dim}")
-        self.cfg, self.weights, self.seed = cfg, weights, int(seed)
+        self.cfg, self.objective, self.seed = cfg, objective, int(seed)
         self.raw_action_dim, self.frameskip = int(raw_action_dim), int(frameskip)
         self.block_dim = self.frameskip * self.raw_action_dim
         self.latent_dim = cfg.latent_dim
@@ -51,7 +52,7 @@ class LeWorldModel(nn.Module):
                                        cfg.predictor_mlp, cfg.predictor_dropout, cfg.history)
             self.pred_projector = Projector(d, cfg.projector_hidden, d)
         self.heads = nn.ModuleDict()
-        for name in weights.active_heads():
+        for name in objective.active_heads():
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(stream_seed(seed, f"head/{name}"))
                 self.heads[name] = build_head(name, d, self.block_dim, cfg.head_hidden)
@@ -129,7 +130,7 @@ class LeWorldModel(nn.Module):
         pred = self.predict(z[:, :ctx], actions)
         out = {"loss_pred": F.mse_loss(pred.float(), z[:, 1:].float())}
         total = out["loss_pred"]
-        w = self.weights
+        w = self.objective
         if w.lambda_sig > 0:
             if sigreg is None:
                 raise ValueError("this variant trains with SIGReg: pass the regulariser")

@@ -1,8 +1,8 @@
 """TrainSettings and TrainConfig: how one world-model variant is trained on one dataset.
 
 ``TrainSettings`` holds what a sweep sets for all its training jobs (epochs, optimiser, schedule,
-caps); ``TrainConfig`` adds what one run needs besides (dataset, output, variant and weights, preset,
-seed, device). A sweep's ``train`` section embeds ``TrainSettings``, a training job carries it, and
+caps); ``TrainConfig`` adds what one run needs besides (dataset, output, the objective, preset, seed,
+device). A sweep's ``train`` section embeds ``TrainSettings``, a training job carries it, and
 ``orchestrator train`` generates its flags from ``TrainConfig``: each field is declared once, here.
 """
 
@@ -16,7 +16,8 @@ from pydantic import Field, model_validator
 
 from dalewm.config import Config
 from dalewm.errors import InputError
-from dalewm.model.config import LossWeights, ModelConfig, model_config, resolve_weights
+from dalewm.model.config import ModelConfig, model_config
+from dalewm.model.objective import VARIANTS, Objective
 
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("auto", "32", "bf16-mixed")
@@ -97,14 +98,8 @@ class TrainConfig(TrainSettings):
     """path of the Zarr dataset (dalewm.data.dataset) to train on"""
     out: str
     """output directory: epoch_NNN.ckpt per epoch, losses.csv, train_config.json, train_result.json"""
-    variant: str = "dalewm"
-    """lewm | no_sigreg | inverse_only | all_heads | dalewm (SPEC section 5)"""
-    alpha: float | None = None
-    """inverse-head weight; None: the variant's default (0.1 where the variant has the head)"""
-    beta: float | None = None
-    """goal-action-head weight; None: the variant's default (0.1 for all_heads and dalewm)"""
-    lambda_sig: float | None = None
-    """SIGReg weight; None: the variant's default (0.09; 0 for no_sigreg)"""
+    objective: Objective = Field(default_factory=lambda: VARIANTS["dalewm"])
+    """the variant and its loss weights (``Objective.of(variant, beta=...)``; default: dalewm's)"""
     preset: str = "small"
     """model size: paper (224 px) | small (64 px, CPU) | tiny (32 px, tests); must match the dataset"""
     seed: int = 0
@@ -137,7 +132,6 @@ class TrainConfig(TrainSettings):
     def _check_run(self):
         try:
             model_config(self.preset, "train config")
-            self.weights()
         except InputError as exc:
             raise ValueError(f"{exc.field}: {exc.reason}") from None
         if not 0.0 < self.val_fraction < 1.0:
@@ -154,9 +148,6 @@ class TrainConfig(TrainSettings):
     def resume_interval(self) -> int:
         """Optimiser steps between mid-epoch resumable states (0: epoch ends only)."""
         return DEFAULT_RESUME_EVERY_STEPS if self.resume_every_steps is None else int(self.resume_every_steps)
-
-    def weights(self) -> LossWeights:
-        return resolve_weights(self.variant, self.alpha, self.beta, self.lambda_sig, where="train config")
 
     def world_model_config(self) -> ModelConfig:
         """The preset with this run's learning rate, batch size and weight decay."""

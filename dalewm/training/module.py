@@ -44,7 +44,7 @@ class WorldModelModule(L.LightningModule):
         self.model, self.sigreg = model, sigreg
         self.lr, self.weight_decay = float(lr), float(weight_decay)
         self.warmup_steps, self.total_steps = int(warmup_steps), int(total_steps)
-        self.terms = ["loss_total", "loss_pred"] + (["loss_sigreg"] if model.weights.lambda_sig > 0 else []) \
+        self.terms = ["loss_total", "loss_pred"] + (["loss_sigreg"] if model.objective.lambda_sig > 0 else []) \
             + [f"loss_{h}" for h in model.heads]
         self.reset_epoch()
 

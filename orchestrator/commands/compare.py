@@ -39,7 +39,7 @@ def run(args) -> int:
     from orchestrator.commands.query import check_metric, check_sweeps
     from orchestrator.query import arm_values, compare, compare_solvers, format_compare
     from orchestrator.store import ResultStore
-    from orchestrator.sweep import VARIANT_WEIGHTS
+    from dalewm.model.objective import VARIANT_NAMES
 
     store = ResultStore(args.store)
     check_sweeps(store, args.sweep)
@@ -58,8 +58,8 @@ def run(args) -> int:
                                                           f"{', '.join(planned)}")
         print(format_compare(rows, args.format))
         return 0
-    if args.baseline not in VARIANT_WEIGHTS:
-        raise InputError("--baseline", args.baseline, f"unknown variant; known: {', '.join(VARIANT_WEIGHTS)}")
+    if args.baseline not in VARIANT_NAMES:
+        raise InputError("--baseline", args.baseline, f"unknown variant; known: {', '.join(VARIANT_NAMES)}")
     present = sorted({arm.variant for arm in arm_values(store).values()})
     if args.baseline not in present:  # a valid name with no results would give a table of "no results"
         raise InputError("--baseline", args.baseline,

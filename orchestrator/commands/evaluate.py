@@ -143,9 +143,9 @@ def _check_goal_start(evaluation, spec: dict) -> None:
     from dalewm.planning.model_cost import GOAL_HEAD
 
     ckpt = load_checkpoint(spec["path"])
-    if GOAL_HEAD not in ckpt.weights.active_heads():
-        raise InputError("--goal-start", "", f"the checkpoint is a {ckpt.variant} model (beta {ckpt.beta:g}) without "
-                                             f"a goal-action head; {need}")
+    if GOAL_HEAD not in ckpt.objective.active_heads():
+        raise InputError("--goal-start", "", f"the checkpoint is a {ckpt.objective.label} model without a "
+                                             f"goal-action head; {need}")
 
 
 def _check_episodes(args, ds, split) -> None:

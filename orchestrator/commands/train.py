@@ -12,16 +12,35 @@ from __future__ import annotations
 import sys
 
 _RENAME = {"num_workers": "--workers"}
+_OBJECTIVE = "objective_"   # namespace prefix of the objective's flags (--variant, --beta, ...)
 
 
 def register(sub) -> None:
+    from dalewm.model.objective import Objective
     from dalewm.training.config import TrainConfig
     from orchestrator.commands.config_flags import add_config_flags
 
     p = sub.add_parser("train", help="train one world-model variant on one dataset",
-                       description="Flags are the fields of dalewm.training.config.TrainConfig.")
-    add_config_flags(p, TrainConfig, rename=_RENAME, required=("dataset", "out", "variant"))
+                       description="Flags are the fields of dalewm.training.config.TrainConfig, and those of its "
+                                   "objective (dalewm.model.objective.Objective): a weight not given is the "
+                                   "variant's default.")
+    add_config_flags(p, TrainConfig, rename=_RENAME, required=("dataset", "out"))
+    add_config_flags(p.add_argument_group("objective (the variant and its loss weights)"), Objective,
+                     prefix=_OBJECTIVE, required=("variant",))
     p.set_defaults(run=run)
+
+
+def objective_from_args(args):
+    """The Objective of ``--variant`` with the weights given as flags, the variant's defaults for the rest."""
+    from dalewm.errors import InputError
+    from dalewm.model.objective import VARIANT_NAMES, Objective
+    from orchestrator.commands.config_flags import config_from_flags
+
+    variant = getattr(args, _OBJECTIVE + "variant")
+    if variant not in VARIANT_NAMES:
+        raise InputError("--variant", variant, f"unknown variant; known: {', '.join(VARIANT_NAMES)}")
+    defaults = {k: v for k, v in Objective.of(variant).weights.items() if getattr(args, _OBJECTIVE + k) is None}
+    return config_from_flags(args, Objective, prefix=_OBJECTIVE, **defaults)
 
 
 def config_from_args(args):
@@ -31,7 +50,7 @@ def config_from_args(args):
     from orchestrator.commands.config_flags import config_from_flags
 
     progress = {} if args.progress is not None else {"progress": True}
-    return config_from_flags(args, TrainConfig, rename=_RENAME, **progress)
+    return config_from_flags(args, TrainConfig, rename=_RENAME, objective=objective_from_args(args), **progress)
 
 
 def summary_line(row: dict) -> str:
@@ -54,6 +73,6 @@ def run(args) -> int:
     except NonFiniteLossError as exc:
         sys.stderr.write(f"orchestrator train: error: {exc}\n")
         return 1
-    print(f"trained {cfg.variant} ({cfg.preset}) for {len(result.checkpoints)} epoch(s), {result.total_steps} steps, "
+    print(f"trained {cfg.objective.label} ({cfg.preset}) for {len(result.checkpoints)} epoch(s), {result.total_steps} steps, "
           f"{result.clips_per_second:.1f} clips/s; checkpoints in {result.out}")
     return 0

@@ -9,7 +9,8 @@ from torch import nn
 from dalewm.data.clips import ClipDataset
 from dalewm.data.dataset import split_episodes
 from dalewm.model.checkpoint import load_checkpoint
-from dalewm.model.config import PRESETS, VARIANTS
+from dalewm.model.config import PRESETS
+from dalewm.model.objective import VARIANTS
 from dalewm.model.world_model import LeWorldModel
 from dalewm.train import TrainConfig, fit
 from dalewm.training.batchnorm import recalibrate_batchnorm
@@ -61,7 +62,7 @@ def test_eval_mode_then_matches_training_mode_on_a_calibration_batch(batches):
 
 
 def test_fit_checkpoints_carry_recalibrated_statistics(tiny_tworoom, tmp_path):
-    common = dict(dataset=str(tiny_tworoom.path), preset="tiny", variant="lewm", epochs=1, seed=0,
+    common = dict(dataset=str(tiny_tworoom.path), preset="tiny", objective=VARIANTS["lewm"], epochs=1, seed=0,
                   max_steps_per_epoch=4, max_val_steps=0, threads=1)
     on = load_checkpoint(fit(TrainConfig(out=str(tmp_path / "on"), bn_recalibration_batches=2, **common))
                          .checkpoints[1]).model()

@@ -20,7 +20,8 @@ from torch.nn.parallel import DistributedDataParallel
 
 from dalewm.errors import InputError
 from dalewm.model.checkpoint import load_checkpoint
-from dalewm.model.config import PRESETS, VARIANTS
+from dalewm.model.config import PRESETS
+from dalewm.model.objective import VARIANTS
 from dalewm.model.sigreg import SIGReg
 from dalewm.model.world_model import LeWorldModel
 from dalewm.train import TrainConfig, fit
@@ -161,7 +162,7 @@ def dots(tmp_path_factory):
 
 
 def test_fit_on_two_processes_trains_the_global_batches_and_writes_from_rank_zero(dots, tmp_path):
-    base = dict(dataset=str(dots.path), preset="tiny", variant="dalewm", epochs=2, max_steps_per_epoch=3, threads=2)
+    base = dict(dataset=str(dots.path), preset="tiny", objective=VARIANTS["dalewm"], epochs=2, max_steps_per_epoch=3, threads=2)
     rows, progress = [], []
     two = fit(TrainConfig(**base, out=str(tmp_path / "two"), devices=2), on_epoch=rows.append,
               on_progress=progress.append)

@@ -28,7 +28,8 @@ import dalewm
 import numpy as np
 import torch
 from dalewm import numerics
-from dalewm.model.config import PRESETS, VARIANTS
+from dalewm.model.config import PRESETS
+from dalewm.model.objective import VARIANTS
 from dalewm.model.latent_world_model import LatentWorldModel
 from dalewm.model.sigreg import SIGReg
 from dalewm.model.world_model import LeWorldModel

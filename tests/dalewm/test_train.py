@@ -17,6 +17,7 @@ from dalewm.errors import InputError
 from dalewm.model.checkpoint import load_checkpoint
 from dalewm.model.seeding import stream_seed
 from dalewm.train import NonFiniteLossError, TrainConfig, TrainResult, fit, read_train_result
+from dalewm.model.objective import VARIANTS
 from dalewm.training.data import ClipBatches, EpochShuffle
 from dalewm.training.schedule import warmup_cosine
 
@@ -60,7 +61,7 @@ def dots(tmp_path_factory):
 
 
 def _cfg(ds, out, **kw):
-    base = dict(dataset=str(ds.path), out=str(out), preset="tiny", variant="dalewm", epochs=1, threads=1)
+    base = dict(dataset=str(ds.path), out=str(out), preset="tiny", objective=VARIANTS["dalewm"], epochs=1, threads=1)
     return TrainConfig(**(base | kw))
 
 

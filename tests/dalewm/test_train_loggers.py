@@ -11,6 +11,7 @@ from collections import defaultdict
 import pytest
 
 from dalewm.train import TrainConfig, fit, read_train_result
+from dalewm.model.objective import VARIANTS
 from dalewm.training.module import WorldModelModule
 from tests.dalewm.test_train import write_dot_dataset
 
@@ -24,7 +25,7 @@ def dots(tmp_path_factory):
 
 
 def _cfg(ds, out, **kw):
-    base = dict(dataset=str(ds.path), out=str(out), preset="tiny", variant="dalewm", epochs=2,
+    base = dict(dataset=str(ds.path), out=str(out), preset="tiny", objective=VARIANTS["dalewm"], epochs=2,
                 max_steps_per_epoch=2, max_val_steps=1, bn_recalibration_batches=1, threads=1)
     return TrainConfig(**(base | kw))
 

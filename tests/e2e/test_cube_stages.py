@@ -14,6 +14,7 @@ from dalewm.data.dataset import open_dataset
 from dalewm.diagnostics.config import DiagnosticsConfig
 from dalewm.planning.cem import CEMConfig
 from dalewm.train import TrainConfig, fit
+from dalewm.model.objective import VARIANTS
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +33,7 @@ def test_cube_trains_evaluates_and_is_diagnosed(ray_session, cube_dataset, tmp_p
 
     ds = cube_dataset
     assert ds.raw_action_dim == 5 and ds.task_state.shape[1] == 3
-    result = fit(TrainConfig(dataset=str(ds.path), out=str(tmp_path / "ckpt"), variant="dalewm", preset="tiny",
+    result = fit(TrainConfig(dataset=str(ds.path), out=str(tmp_path / "ckpt"), objective=VARIANTS["dalewm"], preset="tiny",
                              epochs=1, seed=0, max_steps_per_epoch=3, max_val_steps=1, threads=1, progress=False))
     assert np.isfinite(result.losses["loss_total"]).all() and "loss_goal" in result.losses
     spec = {"kind": "checkpoint", "path": str(result.checkpoints[1])}

@@ -31,12 +31,12 @@ SEED_EFFECT = {0: 0.0, 1: 0.15, 2: -0.1, 3: 0.05}   # training seed -> offset sh
 
 def _rng(train_job, *salt: int) -> np.random.Generator:
     """Deterministic per (training seed, arm, salt): arms see different noise on the same units."""
-    arm = zlib.crc32(repr((train_job.config.variant, train_job.config.beta)).encode())
+    arm = zlib.crc32(repr((train_job.config.objective.variant, train_job.config.objective.beta)).encode())
     return np.random.default_rng([train_job.config.seed, arm, *salt])
 
 
 def _shift(job) -> float:
-    return {"lewm": 0.0, "no_sigreg": -0.2}.get(job.config.variant, job.config.beta)
+    return {"lewm": 0.0, "no_sigreg": -0.2}.get(job.config.objective.variant, job.config.objective.beta)
 
 
 def train_stage(job) -> StageResult:
@@ -111,7 +111,7 @@ def margin_stage(job, train_job, real_cost: str = "paper") -> StageResult:
 
 
 def cost_range_stage(train_job) -> StageResult:
-    ratio = np.full(len(PAIRS), 1.005 if train_job.config.variant == "no_sigreg" else 4.0)
+    ratio = np.full(len(PAIRS), 1.005 if train_job.config.objective.variant == "no_sigreg" else 4.0)
     r = StageResult("cost_range_ratio")
     r.add_array("pairs", ("pair", "pair_field"), PAIRS)
     r.add_array("ratio", ("pair",), ratio)
@@ -148,7 +148,7 @@ def fill(store_dir, undefined_in_lewm: int | None = None, sweep: dict = SWEEP,
             stages = [evaluate_stage(job, by[job.config.train])]
         elif job.kind == "diagnose":
             t = by[job.config.train]
-            und = undefined_in_lewm if t.config.variant == "lewm" else None
+            und = undefined_in_lewm if t.config.objective.variant == "lewm" else None
             stages = [plan_real_stage(job, t, und), cost_range_stage(t)]
             if pose:
                 stages += [plan_real_stage(job, t, real_cost="pose"), margin_stage(job, t),

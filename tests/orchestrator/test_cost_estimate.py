@@ -180,7 +180,7 @@ def test_the_paper_set_trains_every_arm_the_papers_tables_need():
     for path in PAPER:
         for job in expand(load_sweep(path)).of_kind(JobKind.TRAIN):
             c = job.config
-            arms.setdefault((c.epochs, c.task), set()).add(c.arm.label)
+            arms.setdefault((c.epochs, c.task), set()).add(c.objective.label)
     five = {"lewm", "no_sigreg", "inverse_only", "all_heads", "dalewm"}
     betas = {"dalewm(beta=0.03)", "dalewm(beta=0.3)"}
     assert arms[(1, "pusht")] == five | betas                      # Tables 1-4, appendices B, C, E, F

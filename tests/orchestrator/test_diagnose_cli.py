@@ -28,13 +28,13 @@ def no_ray(monkeypatch):
 @pytest.fixture(scope="module")
 def tworoom_checkpoint(tiny_tworoom, tmp_path_factory):
     from dalewm.model.checkpoint import save_checkpoint
-    from dalewm.model.config import model_config, resolve_weights
+    from dalewm.model.config import model_config
+    from dalewm.model.objective import Objective
     from dalewm.model.world_model import LeWorldModel
 
     split = split_episodes(tiny_tworoom.num_episodes, 0)
-    model = LeWorldModel(model_config("tiny"), tiny_tworoom.raw_action_dim, resolve_weights("lewm"), seed=0)
-    return str(save_checkpoint(tmp_path_factory.mktemp("ckpt") / "epoch_001.ckpt", model, preset="tiny",
-                               variant="lewm", norm=tiny_tworoom.norm_stats(split.train),
+    model = LeWorldModel(model_config("tiny"), tiny_tworoom.raw_action_dim, Objective.of("lewm"), seed=0)
+    return str(save_checkpoint(tmp_path_factory.mktemp("ckpt") / "epoch_001.ckpt", model, preset="tiny", norm=tiny_tworoom.norm_stats(split.train),
                                dataset=tiny_tworoom.identity(), task="tworoom", epoch=1, global_step=0,
                                train={"seed": 0}, split=split.to_dict()))
 

@@ -40,12 +40,12 @@ def test_the_oracle_plans_with_any_sampling_solver(ray_session, tiny_tworoom, ca
 def test_checkpoint_evaluation_runs(ray_session, tiny_tworoom, tmp_path, capsys):
     from dalewm.data.dataset import split_episodes
     from dalewm.model.checkpoint import save_checkpoint
-    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.config import PRESETS
+    from dalewm.model.objective import VARIANTS
     from dalewm.model.world_model import LeWorldModel
 
     split = split_episodes(tiny_tworoom.num_episodes, seed=0)
-    path = save_checkpoint(tmp_path / "tiny.ckpt", LeWorldModel(PRESETS["tiny"], 2, VARIANTS["dalewm"]), preset="tiny",
-                           variant="dalewm", norm=tiny_tworoom.norm_stats(split.train),
+    path = save_checkpoint(tmp_path / "tiny.ckpt", LeWorldModel(PRESETS["tiny"], 2, VARIANTS["dalewm"]), preset="tiny", norm=tiny_tworoom.norm_stats(split.train),
                            dataset=tiny_tworoom.identity(), task="tworoom", epoch=1, global_step=1,
                            train={"seed": 0}, split=split.to_dict())
     assert main(["evaluate", "--checkpoint", str(path), "--task", "tworoom", "--dataset", str(tiny_tworoom.path),
@@ -95,12 +95,12 @@ def test_bad_input_is_one_line_and_exit_2(no_ray, tiny_tworoom, tmp_path, capsys
 def test_a_checkpoint_for_another_task_is_refused(no_ray, tiny_tworoom, tmp_path, capsys):
     from dalewm.data.dataset import split_episodes
     from dalewm.model.checkpoint import save_checkpoint
-    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.config import PRESETS
+    from dalewm.model.objective import VARIANTS
     from dalewm.model.world_model import LeWorldModel
 
     split = split_episodes(tiny_tworoom.num_episodes, seed=0)
-    path = save_checkpoint(tmp_path / "pusht.ckpt", LeWorldModel(PRESETS["tiny"], 2, VARIANTS["lewm"]), preset="tiny",
-                           variant="lewm", norm=tiny_tworoom.norm_stats(split.train),
+    path = save_checkpoint(tmp_path / "pusht.ckpt", LeWorldModel(PRESETS["tiny"], 2, VARIANTS["lewm"]), preset="tiny", norm=tiny_tworoom.norm_stats(split.train),
                            dataset={"fingerprint": "elsewhere"}, task="pusht", epoch=1, global_step=1,
                            train={"seed": 0}, split=split.to_dict())
     err = _bad(capsys, ["evaluate", "--checkpoint", str(path), "--task", "tworoom", "--dataset",

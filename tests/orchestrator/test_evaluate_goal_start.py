@@ -12,12 +12,13 @@ from orchestrator.cli import main
 def _checkpoint(tmp_path, ds, variant: str):
     from dalewm.data.dataset import split_episodes
     from dalewm.model.checkpoint import save_checkpoint
-    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.config import PRESETS
+    from dalewm.model.objective import VARIANTS
     from dalewm.model.world_model import LeWorldModel
 
     split = split_episodes(ds.num_episodes, seed=0)
     return save_checkpoint(tmp_path / f"{variant}.ckpt", LeWorldModel(PRESETS["tiny"], 2, VARIANTS[variant]),
-                           preset="tiny", variant=variant, norm=ds.norm_stats(split.train), dataset=ds.identity(),
+                           preset="tiny", norm=ds.norm_stats(split.train), dataset=ds.identity(),
                            task="tworoom", epoch=1, global_step=1, train={"seed": 0}, split=split.to_dict())
 
 

@@ -10,7 +10,8 @@ import zarr
 
 from dalewm.data.dataset import DatasetWriter, EpisodeRecord, open_dataset, split_episodes
 from dalewm.model.checkpoint import save_checkpoint
-from dalewm.model.config import PRESETS, VARIANTS
+from dalewm.model.config import PRESETS
+from dalewm.model.objective import VARIANTS
 from dalewm.model.world_model import LeWorldModel
 from orchestrator.cli import main
 
@@ -54,7 +55,7 @@ def test_a_checkpoint_with_overwritten_weights_is_one_line_and_exit_2(no_ray, da
     ds = open_dataset(dataset)
     split = split_episodes(ds.num_episodes, seed=0)
     model = LeWorldModel(PRESETS["tiny"], 2, VARIANTS["dalewm"])
-    path = save_checkpoint(tmp_path / "epoch_001.ckpt", model, preset="tiny", variant="dalewm",
+    path = save_checkpoint(tmp_path / "epoch_001.ckpt", model, preset="tiny",
                            norm=ds.norm_stats(split.train), dataset=ds.identity(), task="tworoom", epoch=1,
                            global_step=1, train={"seed": 0}, split=split.to_dict())
     data = bytearray(path.read_bytes())

@@ -278,12 +278,11 @@ def test_success_by_difficulty_groups_episodes_by_what_the_references_solve(synt
 def test_every_column_of_a_row_is_filled_from_the_job_and_the_weights_keep_their_own_columns(tmp_path):
     """A row carries exactly the COLUMNS; the reward and value loss weights are ``reward_weight`` and
     ``value_weight``, never the metric's ``value``."""
-    from orchestrator.job_graph import Arm
+    from dalewm.model.objective import VARIANTS
     from orchestrator.query import COLUMNS, Unit
-    from orchestrator.sweep import VARIANT_WEIGHTS
 
-    weights = VARIANT_WEIGHTS["all_heads"]
-    unit = Unit("s", "pusht", "all_heads", "all_heads", weights, Arm(variant="all_heads", **weights), 0, "tiny", 1)
+    weights = VARIANTS["all_heads"].weights
+    unit = Unit("s", "pusht", "all_heads", "all_heads", weights, VARIANTS["all_heads"], 0, "tiny", 1)
     cols = unit.columns()
     assert set(cols) <= set(COLUMNS) and "value" not in cols and "reward" not in cols
     assert (cols["reward_weight"], cols["value_weight"]) == (weights["reward"], weights["value"])

@@ -11,7 +11,8 @@ import yaml
 from dalewm.errors import InputError
 from dalewm.planning.references import REFERENCES
 from orchestrator.job_graph import expand, is_reference_job
-from orchestrator.sweep import VARIANT_WEIGHTS, load_sweep, parse_sweep
+from dalewm.model.objective import VARIANT_NAMES
+from orchestrator.sweep import load_sweep, parse_sweep
 
 SWEEPS = Path(__file__).resolve().parents[2] / "sweeps"
 
@@ -60,7 +61,7 @@ def test_beta_sweep_has_the_issue_shape():
     graph = expand(sweep)
     trains = graph.of_kind("train")
     assert len(trains) == (1 + 3) * 3
-    assert sorted({j.config.beta for j in trains if j.config.variant == "dalewm"}) == [0.03, 0.1, 0.3]
+    assert sorted({j.config.objective.beta for j in trains if j.config.objective.variant == "dalewm"}) == [0.03, 0.1, 0.3]
     ev = graph.of_kind("evaluate")[0].config
     assert (ev.episodes, ev.seeds, ev.solver.samples) == (50, [0, 1, 2], 300)
     assert graph.of_kind("diagnose")[0].config.run == ["plan_real", "cem_stage"]
@@ -75,8 +76,8 @@ def test_expansion_orders_jobs_after_their_inputs_and_crosses_grids():
     kinds = Counter(j.kind for j in graph.jobs)
     # 3 arms x 2 seeds x 2 checkpoints, plus the 3 references once for the dataset
     assert kinds == {"collect": 1, "train": 3 * 2, "evaluate": 3 * 2 * 2 + 3, "diagnose": 3 * 2 * 2, "aggregate": 1}
-    lewm = [j for j in graph.of_kind("train") if j.config.variant == "lewm"][0].config
-    assert (lewm.lambda_sig, lewm.alpha, lewm.beta) == (0.09, 0.0, 0.0)
+    lewm = [j for j in graph.of_kind("train") if j.config.objective.variant == "lewm"][0].config
+    assert (lewm.objective.lambda_sig, lewm.objective.alpha, lewm.objective.beta) == (0.09, 0.0, 0.0)
     assert graph.resolutions == {"pusht": 32}  # the tiny preset's resolution
 
 
@@ -162,7 +163,7 @@ def test_references_run_once_per_dataset_with_ids_that_ignore_the_variants():
         j.id for j in expand(parsed()).jobs if j.kind != "aggregate" and not is_reference_job(j)}
     longer = expand(parsed(evaluate={**BASE["evaluate"], "budget": 60}))
     assert not {j.id for j in longer.of_kind("evaluate")} & {j.id for j in expand(parsed()).of_kind("evaluate")}
-    assert not set(REFERENCES) & set(VARIANT_WEIGHTS)  # a reference's name never reads as a variant's
+    assert not set(REFERENCES) & set(VARIANT_NAMES)  # a reference's name never reads as a variant's
 
 
 def test_the_noisy_oracle_calibration_is_one_diagnose_job_per_task_and_sigma():

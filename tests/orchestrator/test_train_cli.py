@@ -11,7 +11,8 @@ import zarr
 
 from dalewm.data.dataset import split_episodes
 from dalewm.model.checkpoint import save_checkpoint
-from dalewm.model.config import PRESETS, resolve_weights
+from dalewm.model.config import PRESETS
+from dalewm.model.objective import Objective
 from dalewm.model.world_model import LeWorldModel
 from orchestrator.cli import main
 
@@ -35,7 +36,7 @@ def test_train_prints_a_summary_per_epoch_and_writes_checkpoints(tiny_tworoom, t
     assert (out / "train_result.json").is_file() and (out / "losses.csv").is_file()
     from dalewm.model.checkpoint import load_checkpoint
 
-    assert load_checkpoint(out / "epoch_002.ckpt").beta == 0.3
+    assert load_checkpoint(out / "epoch_002.ckpt").objective == Objective.of("dalewm", beta=0.3)
 
 
 def _copy(ds, tmp_path, name):
@@ -48,8 +49,8 @@ def _copy(ds, tmp_path, name):
 def mismatched_checkpoint(tiny_tworoom, tmp_path):
     """A valid checkpoint of another model size (small preset) for the same data."""
     split = split_episodes(tiny_tworoom.num_episodes, 0)
-    model = LeWorldModel(PRESETS["small"], tiny_tworoom.raw_action_dim, resolve_weights("dalewm"))
-    return save_checkpoint(tmp_path / "small.ckpt", model, preset="small", variant="dalewm",
+    model = LeWorldModel(PRESETS["small"], tiny_tworoom.raw_action_dim, Objective.of("dalewm"))
+    return save_checkpoint(tmp_path / "small.ckpt", model, preset="small",
                            norm=tiny_tworoom.norm_stats(split.train), dataset=tiny_tworoom.identity(),
                            task=tiny_tworoom.task, epoch=1, global_step=0, train={"seed": 0}, split=split.to_dict())
 

@@ -76,12 +76,13 @@ def test_pusht_real_costs_through_ray_are_the_in_process_ones(ray_session, tiny_
 
 def test_learned_checkpoint_through_ray_matches_in_process(ray_session, tiny_tworoom, tmp_path):
     from dalewm.model.checkpoint import save_checkpoint
-    from dalewm.model.config import model_config, resolve_weights
+    from dalewm.model.config import model_config
+    from dalewm.model.objective import Objective
     from dalewm.model.world_model import LeWorldModel
 
     split = split_episodes(tiny_tworoom.num_episodes, 0)
-    model = LeWorldModel(model_config("tiny"), tiny_tworoom.raw_action_dim, resolve_weights("dalewm"), seed=0)
-    path = save_checkpoint(tmp_path / "epoch_001.ckpt", model, preset="tiny", variant="dalewm",
+    model = LeWorldModel(model_config("tiny"), tiny_tworoom.raw_action_dim, Objective.of("dalewm"), seed=0)
+    path = save_checkpoint(tmp_path / "epoch_001.ckpt", model, preset="tiny",
                            norm=tiny_tworoom.norm_stats(split.train), dataset=tiny_tworoom.identity(), task="tworoom",
                            epoch=1, global_step=0, train={"seed": 0}, split=split.to_dict())
     spec = {"kind": "checkpoint", "path": str(path)}

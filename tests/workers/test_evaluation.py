@@ -73,7 +73,8 @@ def test_numbers_equal_the_in_process_run(baseline, tiny_tworoom):
 
 
 def test_every_model_gets_the_same_episodes(ray_session, baseline, tiny_tworoom):
-    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.config import PRESETS
+    from dalewm.model.objective import VARIANTS
     from dalewm.model.latent_world_model import LatentWorldModel
     from dalewm.model.world_model import LeWorldModel
     from workers.evaluation import evaluate

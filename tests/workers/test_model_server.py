@@ -178,12 +178,13 @@ def test_a_bad_request_fails_alone(ray_session, tiny_tworoom, oracle_spec, serve
 def test_a_checkpoint_plans_like_its_world_model(ray_session, tiny_tworoom, server_factory, tmp_path,
                                                  perturbed_tiny_model):
     from dalewm.model.checkpoint import load_checkpoint, save_checkpoint
-    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.config import PRESETS
+    from dalewm.model.objective import VARIANTS
     from dalewm.model.world_model import LeWorldModel
 
     split = split_episodes(tiny_tworoom.num_episodes, seed=0)
     module = perturbed_tiny_model(seed=2).model
-    path = save_checkpoint(tmp_path / "tiny.ckpt", module, preset="tiny", variant="lewm",
+    path = save_checkpoint(tmp_path / "tiny.ckpt", module, preset="tiny",
                            norm=tiny_tworoom.norm_stats(split.train), dataset=tiny_tworoom.identity(), task="tworoom",
                            epoch=1, global_step=1, train={"seed": 2}, split=split.to_dict())
     assert isinstance(module, LeWorldModel) and PRESETS["tiny"] == module.cfg and VARIANTS["lewm"] == module.weights

@@ -36,12 +36,13 @@ SPEC_METRICS = {
 def untrained_checkpoint(ds, path, variant="lewm"):
     """A real checkpoint file of an untrained tiny model for ``ds`` (no training needed)."""
     from dalewm.model.checkpoint import save_checkpoint
-    from dalewm.model.config import model_config, resolve_weights
+    from dalewm.model.config import model_config
+    from dalewm.model.objective import Objective
     from dalewm.model.world_model import LeWorldModel
 
     split = split_episodes(ds.num_episodes, 0)
-    model = LeWorldModel(model_config("tiny"), ds.raw_action_dim, resolve_weights(variant), seed=0)
-    return save_checkpoint(path, model, preset="tiny", variant=variant, norm=ds.norm_stats(split.train),
+    model = LeWorldModel(model_config("tiny"), ds.raw_action_dim, Objective.of(variant), seed=0)
+    return save_checkpoint(path, model, preset="tiny", norm=ds.norm_stats(split.train),
                            dataset=ds.identity(), task=ds.task, epoch=1, global_step=0, train={"seed": 0},
                            split=split.to_dict())
 

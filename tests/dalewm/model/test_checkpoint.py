@@ -11,7 +11,8 @@ import torch
 from dalewm.data.normalization import NormStats
 from dalewm.errors import InputError
 from dalewm.model.checkpoint import initialise_from, load_checkpoint, save_checkpoint
-from dalewm.model.config import PRESETS, resolve_weights
+from dalewm.model.config import PRESETS
+from dalewm.model.objective import Objective
 from dalewm.model.world_model import LeWorldModel
 from dalewm.observations import Observations
 from dalewm.planning.protocol import WorldModel, latent_goal_cost
@@ -23,7 +24,7 @@ IDENTITY = {"task": "tworoom", "policy": "expert", "seed": 0, "resolution": 32, 
 
 
 def _trained_model(variant="all_heads", cfg=TINY):
-    model = LeWorldModel(cfg, 2, resolve_weights(variant), seed=3)
+    model = LeWorldModel(cfg, 2, Objective.of(variant), seed=3)
     g = torch.Generator().manual_seed(0)
     with torch.no_grad():  # move every weight and BatchNorm statistic away from its initial value
         for v in model.state_dict().values():
@@ -33,7 +34,7 @@ def _trained_model(variant="all_heads", cfg=TINY):
 
 
 def _save(path, model, variant="all_heads", epoch=2):
-    return save_checkpoint(path, model, preset="tiny", variant=variant, norm=NORM, dataset=IDENTITY, task="tworoom",
+    return save_checkpoint(path, model, preset="tiny", norm=NORM, dataset=IDENTITY, task="tworoom",
                            epoch=epoch, global_step=40, train={"seed": 3, "lr": 2e-3, "batch_size": 32},
                            split={"train": [0, 1, 2], "val": [3], "seed": 0, "val_fraction": 0.1},
                            sigreg_state=torch.Generator().manual_seed(1).get_state(), losses={"loss_total": 1.5})
@@ -51,13 +52,13 @@ def test_round_trip_gives_bit_identical_outputs_and_metadata(tmp_path):
     ckpt = load_checkpoint(path)
     assert (ckpt.task, ckpt.resolution, ckpt.variant, ckpt.preset) == ("tworoom", 32, "all_heads", "tiny")
     assert ckpt.epoch == 2 and ckpt.global_step == 40
-    assert (ckpt.alpha, ckpt.beta, ckpt.lambda_sig) == (0.1, 0.1, 0.09)
+    assert ckpt.objective == Objective.of("all_heads")
     assert ckpt.dataset == IDENTITY and ckpt.config["train"]["lr"] == 2e-3 and ckpt.config["model"] == TINY.to_dict()
     assert ckpt.code_version and ckpt.split["val"] == [3] and ckpt.losses == {"loss_total": 1.5}
     for k in ("action_mean", "action_std", "task_state_mean", "task_state_std"):
         np.testing.assert_array_equal(getattr(ckpt.norm, k), getattr(NORM, k))
     assert ckpt.block_dim == 10
-    reference = LeWorldModel(TINY, 2, resolve_weights("all_heads"), seed=3)
+    reference = LeWorldModel(TINY, 2, Objective.of("all_heads"), seed=3)
     reference.load_state_dict(model.state_dict())
     from dalewm.model.latent_world_model import LatentWorldModel
 
@@ -135,7 +136,7 @@ def test_weights_that_do_not_match_the_configured_model_are_input_errors(tmp_pat
     cases = {
         "shape": lambda p: p["state_dict"].__setitem__("encoder.pos_embed", torch.zeros(1, 5, 32)),
         "missing": lambda p: p["state_dict"].pop("predictor.norm.weight"),
-        "variant": lambda p: p.__setitem__("weights", resolve_weights("lewm").to_dict()),  # heads unexpected
+        "variant": lambda p: p.__setitem__("weights", Objective.of("lewm").weights),  # heads unexpected
         "sizes": lambda p: p.__setitem__("model_config", TINY.to_dict() | {"vit_depth": 3}),
     }
     for name, fn in cases.items():
@@ -151,17 +152,17 @@ def test_weights_that_do_not_match_the_configured_model_are_input_errors(tmp_pat
 def test_initialise_from_copies_backbone_and_shared_heads_and_rejects_other_sizes(tmp_path):
     source = _trained_model("inverse_only")
     ckpt = load_checkpoint(_save(tmp_path / "inv.ckpt", source, variant="inverse_only"))
-    target = LeWorldModel(TINY, 2, resolve_weights("dalewm"), seed=9)
+    target = LeWorldModel(TINY, 2, Objective.of("dalewm"), seed=9)
     goal_before = {k: v.clone() for k, v in target.heads["goal"].state_dict().items()}
     assert initialise_from(target, ckpt) == ["inverse"]
     assert target.fingerprint() == source.fingerprint()
     assert all(torch.equal(a, b) for a, b in zip(target.heads["inverse"].state_dict().values(),
                                                  source.heads["inverse"].state_dict().values()))
     assert all(torch.equal(v, goal_before[k]) for k, v in target.heads["goal"].state_dict().items())
-    other = LeWorldModel(dataclasses.replace(TINY, latent_dim=16), 2, resolve_weights("dalewm"))
+    other = LeWorldModel(dataclasses.replace(TINY, latent_dim=16), 2, Objective.of("dalewm"))
     with pytest.raises(InputError) as err:
         initialise_from(other, ckpt)
     assert err.value.field == "model_config" and "latent_dim" in err.value.reason
     with pytest.raises(InputError) as err:
-        initialise_from(LeWorldModel(TINY, 5, resolve_weights("dalewm")), ckpt)
+        initialise_from(LeWorldModel(TINY, 5, Objective.of("dalewm")), ckpt)
     assert err.value.field == "raw_action_dim"

@@ -10,7 +10,8 @@ import torch
 from dalewm.data.normalization import NormStats
 from dalewm.errors import InputError
 from dalewm.model.checkpoint import HASH_KEY, content_hash, load_checkpoint, save_checkpoint
-from dalewm.model.config import PRESETS, resolve_weights
+from dalewm.model.config import PRESETS
+from dalewm.model.objective import Objective
 from dalewm.model.world_model import LeWorldModel
 
 NORM = NormStats(np.array([0.1, -0.2]), np.array([0.5, 0.7]), np.array([1.0, 2.0]), np.array([3.0, 4.0]))
@@ -20,7 +21,7 @@ BIAS = "pred_projector.net.3.bias"  # the output projector's last bias: it shift
 
 
 def _model() -> LeWorldModel:
-    model = LeWorldModel(PRESETS["tiny"], 2, resolve_weights("dalewm"), seed=3)
+    model = LeWorldModel(PRESETS["tiny"], 2, Objective.of("dalewm"), seed=3)
     g = torch.Generator().manual_seed(0)
     with torch.no_grad():  # distinctive values in every float tensor, so their bytes occur once in the file
         for v in model.state_dict().values():
@@ -30,7 +31,7 @@ def _model() -> LeWorldModel:
 
 
 def _save(path, model=None):
-    return save_checkpoint(path, model or _model(), preset="tiny", variant="dalewm", norm=NORM, dataset=IDENTITY,
+    return save_checkpoint(path, model or _model(), preset="tiny", norm=NORM, dataset=IDENTITY,
                            task="tworoom", epoch=1, global_step=10, train={"seed": 3},
                            sigreg_state=torch.Generator().manual_seed(1).get_state())
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from dalewm.errors import InputError
-from dalewm.model.config import PRESETS, VARIANTS, resolve_weights
+from dalewm.model.config import PRESETS
+from dalewm.model.objective import Objective, VARIANTS
 from dalewm.model.heads import head_inputs, head_loss, head_targets
 from dalewm.model.pixels import IMAGENET_MEAN, IMAGENET_STD, to_encoder_input
 from dalewm.model.sigreg import SIGReg
@@ -36,7 +36,7 @@ EXPECTED_HEADS = {"lewm": set(), "no_sigreg": set(), "inverse_only": {"inverse"}
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
 def test_each_variant_builds_its_heads_and_trains_a_step(variant):
-    model = LeWorldModel(TINY, 2, resolve_weights(variant), seed=0)
+    model = LeWorldModel(TINY, 2, Objective.of(variant), seed=0)
     assert set(model.heads) == EXPECTED_HEADS[variant]
     sigreg = SIGReg(seed=0)
     out = model.losses(_batch(), sigreg)
@@ -44,7 +44,7 @@ def test_each_variant_builds_its_heads_and_trains_a_step(variant):
     if variant != "no_sigreg":
         expected.add("loss_sigreg")
     assert set(out) == expected
-    w = model.weights
+    w = model.objective
     total = out["loss_pred"] + w.lambda_sig * out.get("loss_sigreg", 0.0) + sum(
         w.head(h) * out[f"loss_{h}"] for h in model.heads)
     torch.testing.assert_close(out["loss_total"], total)
@@ -58,41 +58,27 @@ def test_each_variant_builds_its_heads_and_trains_a_step(variant):
 
 
 def test_no_sigreg_objective_is_the_prediction_loss_alone():
-    model = LeWorldModel(TINY, 2, resolve_weights("no_sigreg"), seed=0)
+    model = LeWorldModel(TINY, 2, Objective.of("no_sigreg"), seed=0)
     out = model.losses(_batch(), sigreg=None)
     assert set(out) == {"loss_total", "loss_pred"}
     assert torch.equal(out["loss_total"], out["loss_pred"])
 
 
 def test_lewm_without_a_regulariser_is_an_error_not_a_silent_no_sigreg():
-    model = LeWorldModel(TINY, 2, resolve_weights("lewm"))
+    model = LeWorldModel(TINY, 2, Objective.of("lewm"))
     with pytest.raises(ValueError, match="SIGReg"):
         model.losses(_batch(), sigreg=None)
 
 
-def test_weights_defaults_and_overrides():
-    assert resolve_weights("dalewm").to_dict() == {"lambda_sig": 0.09, "alpha": 0.1, "beta": 0.1, "reward": 0.0,
-                                                   "value": 0.0}
-    assert resolve_weights("all_heads").reward == 0.05 and resolve_weights("all_heads").value == 0.01
-    assert resolve_weights("dalewm", beta=0.3).beta == 0.3
-    assert resolve_weights("inverse_only", alpha=0.5, lambda_sig=0.2).to_dict()["alpha"] == 0.5
-    assert set(LeWorldModel(TINY, 2, resolve_weights("dalewm", alpha=0.0)).heads) == {"goal"}
-    for kwargs, field in (({"variant": "lewm", "alpha": 0.1}, "alpha"),
-                          ({"variant": "inverse_only", "beta": 0.1}, "beta"),
-                          ({"variant": "no_sigreg", "lambda_sig": 0.09}, "lambda_sig"),
-                          ({"variant": "dalewm", "beta": -0.1}, "beta"),
-                          ({"variant": "dalewm", "alpha": float("nan")}, "alpha"),
-                          ({"variant": "lewm2"}, "variant")):
-        with pytest.raises(InputError) as err:
-            resolve_weights(**kwargs)
-        assert err.value.field == field
+def test_a_head_with_weight_zero_is_not_built():
+    assert set(LeWorldModel(TINY, 2, Objective.of("dalewm", alpha=0.0)).heads) == {"goal"}
 
 
 def test_backbone_init_is_matched_across_variants_and_heads_are_shared_streams():
-    models = {v: LeWorldModel(TINY, 2, resolve_weights(v), seed=7) for v in VARIANTS}
+    models = {v: LeWorldModel(TINY, 2, Objective.of(v), seed=7) for v in VARIANTS}
     prints = {v: m.fingerprint() for v, m in models.items()}
     assert len(set(prints.values())) == 1
-    assert LeWorldModel(TINY, 2, resolve_weights("lewm"), seed=8).fingerprint() != prints["lewm"]
+    assert LeWorldModel(TINY, 2, Objective.of("lewm"), seed=8).fingerprint() != prints["lewm"]
     for name in ("inverse",):
         a, b = models["all_heads"].heads[name], models["inverse_only"].heads[name]
         assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
@@ -101,7 +87,7 @@ def test_backbone_init_is_matched_across_variants_and_heads_are_shared_streams()
     # building a model leaves the global random stream alone (dropout masks stay matched)
     torch.manual_seed(0)
     state = torch.get_rng_state()
-    LeWorldModel(TINY, 2, resolve_weights("all_heads"), seed=1)
+    LeWorldModel(TINY, 2, Objective.of("all_heads"), seed=1)
     assert torch.equal(torch.get_rng_state(), state)
 
 
@@ -139,7 +125,7 @@ def test_head_inputs_and_targets_match_hand_built_indices():
 
 
 def test_prediction_loss_is_teacher_forced_next_latent_mse():
-    model = LeWorldModel(NO_DROPOUT, 2, resolve_weights("no_sigreg"), seed=0)
+    model = LeWorldModel(NO_DROPOUT, 2, Objective.of("no_sigreg"), seed=0)
     batch = _batch()
     out = model.losses(batch, None)
     z = model.encode_pixels(batch["pixels"])
@@ -157,7 +143,7 @@ def _randomise_modulation(model):
 
 
 def test_adaln_zero_blocks_start_as_identity_and_conditioning_is_causal_per_frame():
-    model = LeWorldModel(NO_DROPOUT, 2, resolve_weights("lewm"), seed=0).eval()
+    model = LeWorldModel(NO_DROPOUT, 2, Objective.of("lewm"), seed=0).eval()
     g = torch.Generator().manual_seed(1)
     z = torch.randn(4, 3, TINY.latent_dim, generator=g)
     a = torch.randn(4, 3, 10, generator=g)
@@ -194,7 +180,7 @@ def _spy_predict(model):
 
 
 def test_rollout_reference_feeds_at_most_the_last_three_latents():
-    model = LeWorldModel(NO_DROPOUT, 2, resolve_weights("lewm"), seed=0).eval()
+    model = LeWorldModel(NO_DROPOUT, 2, Objective.of("lewm"), seed=0).eval()
     _randomise_modulation(model)
     g = torch.Generator().manual_seed(2)
     z0 = torch.randn(3, TINY.latent_dim, generator=g)
@@ -217,7 +203,7 @@ def test_rollout_reference_feeds_at_most_the_last_three_latents():
 def test_rollout_equals_its_reference_definition(history):
     """The cached / last-token rollout computes what the whole-window definition computes."""
     cfg = dataclasses.replace(NO_DROPOUT, history=history)
-    model = LeWorldModel(cfg, 2, resolve_weights("dalewm"), seed=1).eval()
+    model = LeWorldModel(cfg, 2, Objective.of("dalewm"), seed=1).eval()
     _randomise_modulation(model)
     g = torch.Generator().manual_seed(4)
     with torch.no_grad():
@@ -235,7 +221,7 @@ def test_rollout_equals_its_reference_definition(history):
 
 
 def test_batched_rollout_equals_per_row_rollouts():
-    model = LeWorldModel(TINY, 2, resolve_weights("dalewm"), seed=0).eval()
+    model = LeWorldModel(TINY, 2, Objective.of("dalewm"), seed=0).eval()
     _randomise_modulation(model)
     g = torch.Generator().manual_seed(3)
     z0 = torch.randn(16, TINY.latent_dim, generator=g)
@@ -259,7 +245,7 @@ def test_pixels_are_scaled_and_normalised_channel_first():
 
 
 def test_encoder_rejects_frames_of_another_resolution():
-    model = LeWorldModel(TINY, 2, resolve_weights("lewm"))
+    model = LeWorldModel(TINY, 2, Objective.of("lewm"))
     with pytest.raises(ValueError, match="32x32"):
         model.encode_pixels(torch.zeros(1, 64, 64, 3, dtype=torch.uint8))
 
@@ -271,7 +257,7 @@ def test_parameter_counts_per_preset():
     assert paper["action_encoder"] == 10 * 768 + 768 + 768 * 192 + 192
     assert 15e6 < paper["backbone"] < 19e6
     assert parameter_counts(PRESETS["tiny"])["backbone"] < 100_000
-    lewm = parameter_counts(PRESETS["small"], weights=resolve_weights("lewm"))
+    lewm = parameter_counts(PRESETS["small"], objective=Objective.of("lewm"))
     assert lewm["total"] == lewm["backbone"] and not any(k.startswith("head_") for k in lewm)
     table = parameter_table().splitlines()
     assert table[0].startswith("| part") and f"{paper['backbone']:,}" in table[7]

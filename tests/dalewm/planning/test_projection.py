@@ -78,7 +78,8 @@ def test_projection_is_a_fixed_point_bit_for_bit(task):
 
 def tiny_model(raw_dim: int, seed: int = 0):
     """The tiny LeWM with perturbed weights (so that its costs depend on the actions) for raw_dim actions."""
-    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.config import PRESETS
+    from dalewm.model.objective import VARIANTS
     from dalewm.model.latent_world_model import LatentWorldModel
     from dalewm.model.world_model import LeWorldModel
 

@@ -9,7 +9,8 @@ def tiny_model(variant: str, seed: int = 0):
     """The tiny ``variant`` with perturbed weights, as a planner world model: an untrained AdaLN-zero
     predictor ignores its actions, so perturbing the weights makes plans depend on them (and gives the
     goal-action head of a dalewm or all_heads model outputs that reach beyond the action box)."""
-    from dalewm.model.config import PRESETS, VARIANTS
+    from dalewm.model.config import PRESETS
+    from dalewm.model.objective import VARIANTS
     from dalewm.model.latent_world_model import LatentWorldModel
     from dalewm.model.world_model import LeWorldModel
 
