@@ -11,7 +11,7 @@ import yaml
 from dalewm.errors import InputError
 from dalewm.planning.references import REFERENCES
 from orchestrator.job_graph import expand, is_reference_job
-from dalewm.model.objective import VARIANT_NAMES
+from dalewm.model.objective import VARIANT_NAMES, Objective
 from orchestrator.sweep import load_sweep, parse_sweep
 
 SWEEPS = Path(__file__).resolve().parents[2] / "sweeps"
@@ -63,6 +63,11 @@ def test_beta_sweep_has_the_issue_shape():
     assert len(trains) == (1 + 3) * 3
     assert sorted({j.config.objective.beta for j in trains if j.config.objective.variant == "dalewm"}) == [0.03, 0.1, 0.3]
     ev = graph.of_kind("evaluate")[0].config
+    # a grid point is one Objective, carried whole from the job to the run's TrainConfig (and so to the loss)
+    job = next(j.config for j in trains if j.config.objective == Objective.of("dalewm", beta=0.3))
+    assert job.train_config("data", "out").objective is job.objective
+    assert job.to_dict()["objective"] == {"variant": "dalewm", "lambda_sig": 0.09, "alpha": 0.1, "beta": 0.3,
+                                          "reward": 0.0, "value": 0.0}
     assert (ev.episodes, ev.seeds, ev.solver.samples) == (50, [0, 1, 2], 300)
     assert graph.of_kind("diagnose")[0].config.run == ["plan_real", "cem_stage"]
 
