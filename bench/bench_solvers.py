@@ -108,7 +108,8 @@ def page_figures(rows: list[dict]) -> dict:
 
 
 def main(args) -> dict:
-    from orchestrator.sweep import load_sweep, preset_resolution
+    from orchestrator.sweep import load_sweep
+    from orchestrator.sweep_schema import preset_resolution
 
     start = time.perf_counter()
     torch.set_num_threads(args.threads)

@@ -44,7 +44,7 @@ from dalewm.diagnostics.runner import CEM_DIAGNOSTICS, POPULATION_DIAGNOSTICS
 from dalewm.planning.actions import FRAMESKIP
 from dalewm.planning.solvers import needs_gradient
 from orchestrator.job_graph import DiagnoseJob, EvaluateJob, Job, JobGraph, JobKind, TrainJob
-from orchestrator.sweep import ResourcesSection
+from orchestrator.sweep_schema import ResourcesSection
 
 Basis = Literal["measured", "data sheet", "assumption"]
 

@@ -10,7 +10,7 @@ metric's own units with the observed std.
 from __future__ import annotations
 
 from orchestrator.stats import min_detectable_effect
-from orchestrator.sweep import Sweep, objectives
+from orchestrator.sweep_schema import Sweep, objectives
 
 
 def family_size(sweep: Sweep) -> int:

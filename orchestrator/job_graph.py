@@ -35,12 +35,12 @@ from dalewm.diagnostics.config import DIAGNOSTICS, SOLVER_DIAGNOSTICS, Diagnosti
 from dalewm.model.config import ModelConfig
 from dalewm.model.objective import Objective
 from dalewm.planning.solver_configs import CEMConfig
-from dalewm.planning.solvers import SolverConfig
+from dalewm.planning.solvers import SolverConfig, is_sampling
 from dalewm.planning.evaluation import EvaluationConfig
 from dalewm.training.config import TrainConfig, TrainSettings
 from orchestrator.store_format import STORE_FORMAT
-from orchestrator.sweep import (DEFAULT_POLICY, AnalysisSection, Sweep, dataset_value, objectives, preset_resolution,
-                                unfit)
+from orchestrator.sweep_schema import (DEFAULT_POLICY, AnalysisSection, DiagnosticsSection, EvaluateSection, Sweep,
+                                       dataset_value, objectives, preset_resolution, unfit)
 
 
 class JobKind(StrEnum):
@@ -223,13 +223,48 @@ def resolve_preset(settings: TrainSettings, preset: str) -> tuple[TrainSettings,
     return TrainSettings(**settings.model_dump() | taken), model
 
 
+def evaluation(section: EvaluateSection, solver) -> EvaluationConfig:
+    """The EvaluationConfig of one evaluation: the section's settings with ``solver`` (one of its grid)."""
+    return EvaluationConfig(**section.model_dump(include=set(EvaluationConfig.model_fields) - {"solver"}), solver=solver)
+
+
+def diagnostics_config(section: DiagnosticsSection, solver=None) -> DiagnosticsConfig:
+    """The resolved DiagnosticsConfig for the CEM-stage runs of ``solver`` (an evaluation's solver, or
+    None): the file's settings, with its own ``solver`` if it gives one, else ``solver`` when it samples
+    (planning once per pair: its receding horizon is its horizon), else the default's."""
+    given = {k: getattr(section, k) for k in section.model_fields_set if k not in ("run", "calibration")}
+    if "solver" not in given and solver is not None and is_sampling(solver):
+        given["solver"] = type(solver)(**{**solver.model_dump(), "receding_horizon": solver.horizon})
+    return DiagnosticsConfig(**given)
+
+
+def diagnose_configs(sweep: Sweep, objective: Objective) -> list[DiagnosticsConfig]:
+    """The DiagnosticsConfig of each diagnose job of a checkpoint trained for ``objective``: one per sampling
+    solver of the grid that plans it (the first job also runs the diagnostics that use no solver); one
+    when the file names diagnostics.solver, when no solver diagnostic runs (then with the first sampling
+    solver, whose horizon plan_real's candidates take) or when the grid has no sampling solver (then
+    the diagnostics' default solver)."""
+    d = sweep.diagnostics
+    sampling = [s for s in sweep.solvers if is_sampling(s) and unfit(s, objective) is None]
+    if "solver" in d.model_fields_set or not sampling or not set(d.run) & set(SOLVER_DIAGNOSTICS):
+        return [diagnostics_config(d, sampling[0] if sampling else None)]
+    return [diagnostics_config(d, s) for s in sampling]
+
+
+def baseline_diagnostics(sweep: Sweep) -> DiagnosticsConfig:
+    """The first diagnose job's config of the baseline arm: the pairs and candidates the noisy-oracle
+    calibration shares, and what the file's pair counts are checked on."""
+    return diagnose_configs(sweep, objectives(sweep.baseline, sweep.variants.get(sweep.baseline))[0])[0]
+
+
 def expand(sweep: Sweep) -> JobGraph:
     """collect (per task) -> train (variant x setting x seed) -> evaluate / diagnose (per checkpoint)
     -> aggregate (the sweep's paired statistics and report); and per task one evaluate job per
     reference, on the collected dataset alone (its id does not depend on the variants or seeds)."""
     jobs: list[Job] = []
     resolution = sweep.dataset.resolution or preset_resolution(sweep.preset)
-    settings, model = resolve_preset(sweep.train.settings(), sweep.preset)
+    settings, model = resolve_preset(TrainSettings(**sweep.train.model_dump(include=set(TrainSettings.model_fields))),
+                                     sweep.preset)
     d = sweep.dataset
     results: list[str] = []
     resolutions = {}
@@ -267,18 +302,18 @@ def _max_steps(value: int | None, task: str) -> int:
 
 def checkpoint_jobs(sweep: Sweep, train: Job) -> list[Job]:
     """The evaluate and diagnose jobs of every chosen checkpoint of ``train``: one evaluate job per solver
-    of the grid that plans the arm, one diagnose job per ``Sweep.diagnose_configs`` entry."""
+    of the grid that plans the arm, one diagnose job per ``diagnose_configs`` entry."""
     c: TrainJob = train.config
     grid = sweep.solvers
     solvers = [s for s in grid if unfit(s, c.objective) is None]
-    diagnostics = sweep.diagnose_configs(c.objective) if sweep.diagnostics.run else []
+    diagnostics = diagnose_configs(sweep, c.objective) if sweep.diagnostics.run else []
     stage_solvers = [d.solver for d in diagnostics]
     out = []
     for epoch in sweep.train.checkpoint_epochs():
         common = {"task": c.task, "train": train.id, "dataset": c.dataset, "epoch": epoch, "split_seed": c.split_seed}
         for solver in solvers:
             name = f" {solver_label(solver, grid)}" if len(grid) > 1 else ""
-            out.append(_make(JobKind.EVALUATE, EvaluateJob(**sweep.evaluate.evaluation(solver).model_dump(), **common),
+            out.append(_make(JobKind.EVALUATE, EvaluateJob(**evaluation(sweep.evaluate, solver).model_dump(), **common),
                              (train.id,), f"{train.label} e{epoch} evaluate{name}"))
         for i, cfg in enumerate(diagnostics):
             run = [n for n in DIAGNOSTICS if n in sweep.diagnostics.run and (i == 0 or n in SOLVER_DIAGNOSTICS)]
@@ -300,7 +335,7 @@ def reference_jobs(sweep: Sweep, task: str, collect: Job) -> list[Job]:
     for name in ev.references:
         plans = name == "oracle"
         for solver in [s for s in grid if unfit(s, None) is None] if plans else [None]:
-            config = EvaluateJob(**ev.evaluation(grid[0]).model_dump(exclude={"solver", "warm_start"}), task=task,
+            config = EvaluateJob(**evaluation(ev, grid[0]).model_dump(exclude={"solver", "warm_start"}), task=task,
                                  dataset=collect.id, reference=name, split_seed=sweep.dataset.split_seed,
                                  solver=solver, warm_start=ev.warm_start and plans)
             label = f" {solver_label(solver, grid)}" if plans and len(grid) > 1 else ""
@@ -319,7 +354,7 @@ def calibration_jobs(sweep: Sweep, task: str, collect: Job) -> list[Job]:
     sigmas = dataset_value(d.calibration, task) or []
     if not d.run or not sigmas:
         return []
-    cfg = sweep.diagnostics_config()
+    cfg = baseline_diagnostics(sweep)
     return [_make(JobKind.DIAGNOSE, DiagnoseJob(task=task, dataset=collect.id, split_seed=sweep.dataset.split_seed,
                                                 run=[n for n in DIAGNOSTICS if n in d.run], diagnostics=cfg,
                                                 reference=NOISY_ORACLE, sigma=float(sigma)),

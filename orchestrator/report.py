@@ -39,7 +39,7 @@ from orchestrator.query import (CompareRow, _units, arm_values, by_real_cost, by
 from orchestrator.stats import (ACROSS_SEEDS, MCNEMAR, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, exploratory,
                                 min_detectable_effect, per_seed_means, split_key, summarize)
 from orchestrator.store import ResultStore, now
-from orchestrator.sweep import AnalysisSection
+from orchestrator.sweep_schema import AnalysisSection
 from dalewm.diagnostics.real_cost import REFERENCE_METRICS, metric_real_cost, reference_metric
 from dalewm.planning.oracle import oracle_cost
 from dalewm.envs import TASK_NAMES

@@ -156,7 +156,8 @@ def run(args) -> int:
 
     from orchestrator.job_graph import expand
     from orchestrator.store import ResultStore
-    from orchestrator.sweep import load_sweep, sweep_json_schema
+    from orchestrator.sweep import load_sweep
+    from orchestrator.sweep_schema import sweep_json_schema
 
     if args.schema:
         print(json.dumps(sweep_json_schema(), indent=2))

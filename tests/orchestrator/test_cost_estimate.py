@@ -12,7 +12,7 @@ import yaml
 
 from orchestrator import cost_estimate as ce
 from orchestrator.cli import main
-from orchestrator.job_graph import JobKind, expand
+from orchestrator.job_graph import JobKind, baseline_diagnostics, expand
 from orchestrator.sweep import load_sweep, parse_sweep
 
 REPO = Path(__file__).resolve().parents[2]
@@ -166,7 +166,7 @@ def test_the_paper_set_is_five_files_with_the_papers_protocol():
         assert sweep.resources.gpus_per_train == 1 and sweep.resources.model_server_gpus > 0, path.name
         if path in ONE_EPOCH:
             assert sweep.train.epochs == 1 and sweep.train.schedule_epochs is None, path.name
-            d = sweep.diagnostics_config()
+            d = baseline_diagnostics(sweep)
             assert (d.plan_real_pairs, d.candidates, d.cem_pairs, d.stage_candidates, d.disp_max_transitions) == \
                 (30, 64, 15, 64, 38400)
             assert d.solver.candidates_per_plan == 300 * 30 and d.resolved_mid_iteration == 15

@@ -18,7 +18,8 @@ from dalewm.planning.cem import CEMConfig
 from dalewm.planning.icem import ICEMConfig
 from dalewm.planning.mppi import MPPIConfig
 from dalewm.results import PerUnit, StageResult
-from orchestrator.job_graph import expand, is_reference_job, solver_labels
+from dalewm.model.objective import VARIANTS
+from orchestrator.job_graph import diagnose_configs, expand, is_reference_job, solver_labels
 from orchestrator.query import (compare, compare_solvers, filter_rows, format_compare, load_rows, parse_where,
                                 unit_samples)
 from orchestrator.report import write_report
@@ -57,7 +58,7 @@ def test_a_single_solver_and_a_one_entry_grid_make_the_same_jobs():
 def test_a_grid_evaluates_each_model_with_every_solver_that_can_plan_it():
     graph = expand(_parse(GRID_SWEEP))
     assert len({j.id for j in graph.jobs}) == len(graph.jobs)
-    trains = {j.id: j.config.variant for j in graph.of_kind("train")}
+    trains = {j.id: j.config.objective.variant for j in graph.of_kind("train")}
     evaluated: dict[str, list[str]] = {}
     for job in graph.of_kind("evaluate"):
         owner = job.config.reference or trains[job.config.train]
@@ -112,17 +113,17 @@ def test_a_grid_entry_that_plans_nothing_and_a_diagnostics_solver_that_cannot_pl
 
 
 def test_the_cem_stage_plans_with_each_sampling_solver_of_the_grid_or_the_named_one():
-    configs = _parse(GRID_SWEEP).diagnose_configs({"beta": 0.0})
+    configs = diagnose_configs(_parse(GRID_SWEEP), VARIANTS["lewm"])
     assert [c.solver for c in configs] == [CEMConfig(**CEM), ICEMConfig(**{**CEM, "samples": 20}), MPPIConfig(**CEM)]
     own = _parse({**GRID_SWEEP, "diagnostics": {**GRID_SWEEP["diagnostics"], "solver": {"kind": "mppi", **CEM}}})
-    (only,) = own.diagnose_configs({"beta": 0.1})
+    (only,) = diagnose_configs(own, VARIANTS["dalewm"])
     assert only.solver == MPPIConfig(**CEM)
     no_stage = _parse({**GRID_SWEEP, "diagnostics": {**GRID_SWEEP["diagnostics"], "run": ["plan_real"]}})
-    (first,) = no_stage.diagnose_configs({"beta": 0.1})
+    (first,) = diagnose_configs(no_stage, VARIANTS["dalewm"])
     assert first.solver == CEMConfig(**CEM) and first.horizon == 5   # plan_real's candidates: its horizon
     # one plan per pair: the diagnostics' solver executes its whole horizon whatever the evaluation's stride
     stride = _parse({**GRID_SWEEP, "evaluate": {"episodes": 2, "seeds": [0], "solver": {**CEM, "receding_horizon": 2}}})
-    assert stride.diagnose_configs({"beta": 0.0})[0].solver == CEMConfig(**CEM)
+    assert diagnose_configs(stride, VARIANTS["lewm"])[0].solver == CEMConfig(**CEM)
 
 
 def test_the_stored_diagnostics_hold_one_solver_and_older_stores_read_as_their_cem():
@@ -201,7 +202,7 @@ def _success(job, p: float, *salt) -> StageResult:
 def _cem_stage(kind: str, train) -> StageResult:
     r = StageResult("cem_stage", attrs={"diagnostic": "cem_stage", "real_cost": "paper", "stages": ["random", "mid",
                                                                                                     "elite"]})
-    rho = np.clip(_rng(kind, train.config.variant, train.config.seed).normal(0.2 + SOLVER_EFFECT[kind], 0.1,
+    rho = np.clip(_rng(kind, train.config.objective.variant, train.config.seed).normal(0.2 + SOLVER_EFFECT[kind], 0.1,
                                                                              (len(PAIRS), 3)), -1, 1)
     r.add_array("pairs", ("pair", "pair_field"), PAIRS)
     r.add_array("spearman", ("pair", "stage"), rho)
@@ -220,7 +221,7 @@ def fill_grid(store_dir) -> ResultStore:
             return [reference_stage(job)]
         if job.kind == "evaluate":
             kind = job.config.solver.kind
-            owner = job.config.reference or by[job.config.train].config.variant
+            owner = job.config.reference or by[job.config.train].config.objective.variant
             seed = -1 if job.config.reference else by[job.config.train].config.seed
             return [_success(job, 0.4 + SOLVER_EFFECT[kind] + 0.1 * (owner == "dalewm"), kind, owner, seed)]
         if job.kind == "diagnose":
