@@ -107,7 +107,7 @@ def test_losses_fall_over_a_short_run(dots, tmp_path):
 
 
 def test_randomness_is_matched_across_variants_and_runs_are_deterministic(dots, tmp_path):
-    runs = {name: fit(_cfg(dots, tmp_path / name, variant=variant, seed=seed, max_steps_per_epoch=3))
+    runs = {name: fit(_cfg(dots, tmp_path / name, objective=VARIANTS[variant], seed=seed, max_steps_per_epoch=3))
             for name, variant, seed in (("lewm", "lewm", 0), ("lewm_again", "lewm", 0), ("dalewm", "dalewm", 0),
                                         ("no_sigreg", "no_sigreg", 0), ("lewm_seed1", "lewm", 1))}
     init = {k: r.resolved["init_fingerprint"] for k, r in runs.items()}
@@ -133,7 +133,7 @@ def test_a_non_finite_loss_stops_training_naming_step_and_term(tmp_path):
     order = EpochShuffle(len(clips), stream_seed(0, "data")).order(0)
     expected_step = next(s for s in range(len(clips) // 32) if bad & set(order[32 * s: 32 * s + 32].tolist())) + 1
     with pytest.raises(NonFiniteLossError) as err:
-        fit(_cfg(ds, tmp_path / "run", variant="all_heads", epochs=3))
+        fit(_cfg(ds, tmp_path / "run", objective=VARIANTS["all_heads"], epochs=3))
     assert err.value.term == "loss_reward" and err.value.step == expected_step
     assert f"step {expected_step}" in str(err.value) and "loss_reward" in str(err.value)
     assert read_train_result(tmp_path / "run") is None
@@ -146,8 +146,8 @@ def test_bad_configurations_are_input_errors(dots, tmp_path):
 
     from dalewm.errors import field_named
 
-    for kwargs, field in (({"variant": "lewm3"}, "variant"), ({"preset": "huge"}, "preset"),
-                          ({"variant": "dalewm", "beta": -0.5}, "beta"), ({"variant": "lewm", "alpha": 0.1}, "alpha"),
+    # (an objective the variant cannot train is refused by Objective itself: tests/dalewm/model/test_objective.py)
+    for kwargs, field in (({"preset": "huge"}, "preset"), ({"objective": {"variant": "lewm"}}, "objective"),
                           ({"epochs": 0}, "epochs"), ({"lr": -1.0}, "lr"), ({"device": "tpu"}, "device"),
                           ({"batch_size": 0}, "batch_size")):
         with pytest.raises(ValidationError) as err:  # a ValueError that names the field
@@ -176,17 +176,17 @@ def test_bad_configurations_are_input_errors(dots, tmp_path):
 
 
 def test_an_earlier_run_is_kept_unless_overwrite(dots, tmp_path):
-    fit(_cfg(dots, tmp_path / "run", variant="lewm", max_steps_per_epoch=1))
+    fit(_cfg(dots, tmp_path / "run", objective=VARIANTS["lewm"], max_steps_per_epoch=1))
     with pytest.raises(InputError, match="finished training run"):
-        fit(_cfg(dots, tmp_path / "run", variant="lewm", max_steps_per_epoch=1))
-    result = fit(_cfg(dots, tmp_path / "run", variant="lewm", max_steps_per_epoch=2, overwrite=True))
+        fit(_cfg(dots, tmp_path / "run", objective=VARIANTS["lewm"], max_steps_per_epoch=1))
+    result = fit(_cfg(dots, tmp_path / "run", objective=VARIANTS["lewm"], max_steps_per_epoch=2, overwrite=True))
     assert result.total_steps == 2 and read_train_result(tmp_path / "run").total_steps == 2
 
 
 def test_init_from_continues_from_a_checkpoint_and_rejects_another_model(dots, tmp_path):
-    first = fit(_cfg(dots, tmp_path / "a", variant="lewm", max_steps_per_epoch=2))
+    first = fit(_cfg(dots, tmp_path / "a", objective=VARIANTS["lewm"], max_steps_per_epoch=2))
     ckpt = load_checkpoint(first.checkpoints[1])
-    second = fit(_cfg(dots, tmp_path / "b", variant="dalewm", max_steps_per_epoch=1, init_from=str(ckpt.path)))
+    second = fit(_cfg(dots, tmp_path / "b", objective=VARIANTS["dalewm"], max_steps_per_epoch=1, init_from=str(ckpt.path)))
     assert second.resolved["init_fingerprint"] == ckpt.model().fingerprint()
     other = tmp_path / "small.ckpt"
     payload = torch.load(ckpt.path, weights_only=True)
@@ -226,6 +226,6 @@ def test_warmup_then_cosine_schedule():
 
 def test_training_on_real_tworoom_data_lowers_the_loss(tiny_tworoom, tmp_path):
     result = fit(TrainConfig(dataset=str(tiny_tworoom.path), out=str(tmp_path / "run"), preset="tiny",
-                             variant="dalewm", epochs=3, max_steps_per_epoch=6, max_val_steps=1, threads=1))
+                             objective=VARIANTS["dalewm"], epochs=3, max_steps_per_epoch=6, max_val_steps=1, threads=1))
     assert result.losses["loss_total"][-1] < result.losses["loss_total"][0]
     assert load_checkpoint(result.checkpoints[3]).task == "tworoom"
