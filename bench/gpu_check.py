@@ -306,7 +306,7 @@ def _batch_and_model(tcfg, ds_path, device):
     from dalewm.model.world_model import LeWorldModel
     from dalewm.training.data import train_loader
 
-    mcfg, weights = tcfg.world_model_config(), tcfg.weights()
+    mcfg, weights = tcfg.world_model_config(), tcfg.objective
     ds = open_dataset(ds_path)
     split = split_episodes(ds.num_episodes, seed=tcfg.split_seed, val_fraction=tcfg.val_fraction)
     clips = ClipDataset(_FramesOnDemand(ds), split.train, ds.norm_stats(split.train))
@@ -387,8 +387,8 @@ def part_train(args, device, work: Path, rec: dict) -> dict:
     rec["settings"] = {k: sizes[k] for k in ("preset", "policy", "episodes", "max_steps", "epochs", "steps",
                                              "val_steps", "bn_batches")} | {"variant": "dalewm", "task": TASK}
     rec["collect"] = collect(sizes, resolution, work / TASK)
-    tcfg = TrainConfig(dataset=rec["collect"]["path"], out=str(work / "train"), preset=preset, objective=VARIANTS["dalewm"],
-                       epochs=sizes["epochs"], max_steps_per_epoch=sizes["steps"], max_val_steps=sizes["val_steps"],
+    tcfg = TrainConfig(dataset=rec["collect"]["path"], out=str(work / "train"), preset=preset,
+                       objective=VARIANTS["dalewm"], epochs=sizes["epochs"], max_steps_per_epoch=sizes["steps"], max_val_steps=sizes["val_steps"],
                        bn_recalibration_batches=sizes["bn_batches"], device=device.type, seed=0, overwrite=True)
     t0 = time.perf_counter()
     result = fit(tcfg)

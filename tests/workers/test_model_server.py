@@ -187,7 +187,7 @@ def test_a_checkpoint_plans_like_its_world_model(ray_session, tiny_tworoom, serv
     path = save_checkpoint(tmp_path / "tiny.ckpt", module, preset="tiny",
                            norm=tiny_tworoom.norm_stats(split.train), dataset=tiny_tworoom.identity(), task="tworoom",
                            epoch=1, global_step=1, train={"seed": 2}, split=split.to_dict())
-    assert isinstance(module, LeWorldModel) and PRESETS["tiny"] == module.cfg and VARIANTS["lewm"] == module.weights
+    assert isinstance(module, LeWorldModel) and PRESETS["tiny"] == module.cfg and VARIANTS["lewm"] == module.objective
     server = server_factory({"ckpt": {"kind": "checkpoint", "path": str(path)}})
     reqs = dataset_requests(tiny_tworoom, 2, snapshot_iters=(0,))
     remote = ray_session.get(server.plan.remote("ckpt", reqs))

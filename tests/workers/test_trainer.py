@@ -5,12 +5,13 @@ from __future__ import annotations
 import pytest
 import torch
 
+from dalewm.model.objective import VARIANTS
 from dalewm.train import TrainResult
 from dalewm.training.config import TrainConfig
 
 
 def _cfg(ds, out, **kw):
-    return TrainConfig(**({"dataset": str(ds.path), "out": str(out), "variant": "lewm", "preset": "tiny", "epochs": 1,
+    return TrainConfig(**({"dataset": str(ds.path), "out": str(out), "objective": VARIANTS["lewm"], "preset": "tiny", "epochs": 1,
                            "max_steps_per_epoch": 2, "max_val_steps": 1} | kw))
 
 
