@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from orchestrator.cost_estimate import plans_per_episode
-from orchestrator.job_graph import job_config
-from orchestrator.query import _units
+from orchestrator.job_graph import JobKind
+from orchestrator.read_model import ReadModel, read
 from orchestrator.store import ResultStore
 
 
@@ -36,25 +36,25 @@ def episode_plans(steps_to_success: np.ndarray, budget: int, solver) -> int:
     return sum(plans_per_episode(int(s) if s > 0 else budget, solver) for s in np.ravel(steps_to_success))
 
 
-def plan_times(store: ResultStore, sweeps: list[str] | None = None,
-               units: list | None = None) -> dict[tuple[str, str, str, str], PlanTime]:
+def plan_times(store: ResultStore | ReadModel,
+               sweeps: list[str] | None = None) -> dict[tuple[str, str, str, str], PlanTime]:
     """(sweep, task, arm, solver label) -> its evaluate jobs' time and plans, over training seeds and epochs;
     evaluations without a solver (references that do not plan) or without stored steps are left out.
-    ``units``: ``orchestrator.query._units(store)`` when the caller has read it already."""
+    ``store``: a store, or the read model of one that the caller has read already."""
+    model = read(store)
     out: dict[tuple[str, str, str, str], PlanTime] = {}
     plans: dict[str, int | None] = {}   # job id -> its plans: a job two sweeps share is read once
-    for unit, job, rec in _units(store) if units is None else units:
-        if job["kind"] != "evaluate" or unit.solver is None or (sweeps is not None and unit.sweep not in sweeps):
+    for unit, job in model.units:
+        if job.kind != JobKind.EVALUATE or unit.solver is None or (sweeps is not None and unit.sweep not in sweeps):
             continue
-        if job["id"] not in plans:
-            stage = store.stage(job["id"], "evaluate")
-            c = job_config(job["kind"], job["config"])
-            plans[job["id"]] = (episode_plans(stage.arrays["steps_to_success"][1], c.budget, c.solver)
-                                if "steps_to_success" in stage.arrays else None)
-        if plans[job["id"]] is None or not rec.get("duration_s"):
+        if job.id not in plans:
+            stage = model.store.stage(job.id, "evaluate")
+            plans[job.id] = (episode_plans(stage.arrays["steps_to_success"][1], job.config.budget, job.config.solver)
+                             if "steps_to_success" in stage.arrays else None)
+        if plans[job.id] is None or not job.record.get("duration_s"):
             continue
         t = out.setdefault((unit.sweep, unit.task, unit.arm, unit.solver), PlanTime())
         t.jobs += 1
-        t.plans += plans[job["id"]]
-        t.seconds += float(rec["duration_s"])
+        t.plans += plans[job.id]
+        t.seconds += float(job.record["duration_s"])
     return out

@@ -30,58 +30,16 @@ from pydantic import ValidationError
 from dalewm.diagnostics.config import SOLVER_DIAGNOSTICS, DiagnosticsConfig
 from dalewm.diagnostics.real_cost import REFERENCE_METRICS, diagnostic_of
 from dalewm.errors import InputError
+from orchestrator.job_graph import EvaluateJob, JobKind
+from orchestrator.read_model import UNIT_COLUMNS, ReadModel, StoredJob, Unit, read
 from orchestrator.stats import (ACROSS_SEEDS, MCNEMAR, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, Comparison,
                                 PairingError, adjust_family, compare_table, seeds_of, split_key, summarize)
-from orchestrator.store import DONE, ResultStore
-from orchestrator.job_graph import Arm, canonical_json, is_reference_job, solver_labels
-from orchestrator.sweep import WEIGHT_NAMES
+from orchestrator.store import ResultStore
 
-WEIGHT_COLUMNS = {name: f"{name}_weight" if name in ("reward", "value") else name for name in WEIGHT_NAMES}
-"""loss weight -> its column: ``reward`` and ``value`` are also metric names (the value probe) and the
-``value`` column, so their weights are ``reward_weight`` and ``value_weight``."""
-COLUMNS = ("sweep", "task", "variant", "arm", "alpha", "beta", "lambda_sig", "reward_weight", "value_weight",
-           "train_seed", "epoch", "solver", "eval_seed", "metric", "real_cost", "value", "n", "undefined", "stage",
-           "preset", "job")
-
-
-@dataclass
-class Unit:
-    """Where a result came from: its sweep, its training job's configuration and checkpoint epoch.
-
-    A reference (``oracle``, ``greedy``, ``random``) has its name as variant and arm, and no weights,
-    training seed or epoch: it is evaluated once per dataset, beside every variant.
-    """
-
-    sweep: str
-    task: str
-    variant: str
-    arm: str
-    weights: dict
-    arm_value: Arm | None   # the trained arm (variant and weights); None for a reference
-    train_seed: int | None
-    preset: str
-    epoch: int | None
-    solver: str | None = None  # the solver label of an evaluation's planner or a diagnosis's CEM-stage runs
-
-    def columns(self) -> dict:
-        return {"sweep": self.sweep, "task": self.task, "variant": self.variant, "arm": self.arm,
-                **{column: self.weights.get(k) for k, column in WEIGHT_COLUMNS.items()}, "train_seed": self.train_seed,
-                "epoch": self.epoch, "solver": self.solver, "preset": self.preset}
-
-
-def solver_coordinates(jobs: list[dict]) -> dict[str, str]:
-    """job id -> solver label, for a sweep's evaluate jobs that plan and its diagnose jobs that run a
-    solver diagnostic (cem_stage, elite_geometry); each kind's labels tell its own solvers apart."""
-    evaluations = {j["id"]: j["config"]["solver"] for j in jobs
-                   if j["kind"] == "evaluate" and j["config"].get("solver")}
-    diagnoses = {j["id"]: _stage_solver_dict(j["config"]["diagnostics"]) for j in jobs
-                 if j["kind"] == "diagnose" and set(j["config"]["run"]) & set(SOLVER_DIAGNOSTICS)}
-    diagnoses = {job_id: c for job_id, c in diagnoses.items() if c is not None}
-    out = {}
-    for configs in (evaluations, diagnoses):
-        labels = solver_labels(configs.values())
-        out.update({job_id: labels[canonical_json(c)] for job_id, c in configs.items()})
-    return out
+COLUMNS = (*UNIT_COLUMNS, "eval_seed", "metric", "real_cost", "value", "n", "undefined", "stage", "preset", "job")
+"""The columns of a row: the unit's configuration (``orchestrator.read_model``: the weight columns are the
+training objective's fields, ``reward_weight`` and ``value_weight`` for the reward and value heads), then
+the evaluation seed, the metric and its real cost, value, n, undefined count, stage, preset and job id."""
 
 
 def _stage_solver_dict(diagnostics: dict) -> dict | None:
@@ -109,72 +67,22 @@ def _current_form(diagnostics: dict) -> dict:
     return current
 
 
-def primary_solver(sweep: dict, coordinates: dict[str, str] | None = None) -> str | None:
-    """The solver a sweep's variant tables use (and its solver table pairs against): the first solver of its
-    grid that plans the baseline variant (its first evaluate job in expansion order), else the first
-    CEM-stage solver of the baseline's diagnoses; None when it planned nothing."""
-    coordinates = solver_coordinates(sweep["jobs"]) if coordinates is None else coordinates
-    variant = {j["id"]: j["config"]["variant"] for j in sweep["jobs"] if j["kind"] == "train"}
-    for kind in ("evaluate", "diagnose"):
-        for job in sweep["jobs"]:
-            if job["kind"] == kind and job["id"] in coordinates and not is_reference_job(job) \
-                    and variant.get(job["config"]["train"]) == sweep.get("baseline", "lewm"):
-                return coordinates[job["id"]]
-    return None
+def arm_values(store: ResultStore | ReadModel) -> dict:
+    """Arm label -> the arm's training objective (variant and weights), for every trained arm in the store
+    (``ReadModel.arms``): what compare and report select and order arms by, so that no label is parsed."""
+    return read(store).arms()
 
 
-def _units(store: ResultStore) -> list[tuple[Unit, dict, dict]]:
-    """(unit, job dict, record) for every finished job of the newest definition of every sweep."""
-    records = store.records()
-    out = []
-    for sweep in store.sweeps():
-        jobs = {j["id"]: j for j in sweep["jobs"]}
-        presets = {j["config"]["task"]: j["config"]["preset"] for j in sweep["jobs"] if j["kind"] == "train"}
-        solvers = solver_coordinates(sweep["jobs"])
-        for job in sweep["jobs"]:
-            if job["kind"] not in ("train", "evaluate", "diagnose"):
-                continue
-            rec = records.get(job["id"])
-            if rec is None or rec.get("state") != DONE:
-                continue
-            solver = solvers.get(job["id"])
-            if is_reference_job(job):
-                name = job["config"]["reference"]
-                arm = reference_arm(job["config"])
-                out.append((Unit(sweep["name"], job["config"]["task"], name, arm, {}, None, None,
-                                 presets.get(job["config"]["task"]), None, solver), job, rec))
-                continue
-            train = job if job["kind"] == "train" else jobs[job["config"]["train"]]
-            c = train["config"]
-            arm = Arm(variant=c["variant"], **{k: c[k] for k in WEIGHT_NAMES})
-            unit = Unit(sweep["name"], c["task"], c["variant"], arm.label, arm.weights, arm,
-                        int(c["seed"]), c["preset"], job["config"].get("epoch"), solver)
-            out.append((unit, job, rec))
-    return out
-
-
-def reference_arm(config: dict) -> str:
-    """A reference's arm label: its name, with the noisy oracle's sigma (``noisy_oracle(sigma=2)``)."""
-    sigma = config.get("sigma")
-    return config["reference"] if sigma is None else f"{config['reference']}(sigma={float(sigma):g})"
-
-
-def arm_values(store: ResultStore) -> dict[str, Arm]:
-    """Arm label -> the arm's values (variant and weights), for every trained arm in the store: what
-    compare and report select and order arms by, so that no label is parsed."""
-    return {unit.arm: unit.arm_value for unit, _, _ in _units(store) if unit.arm_value is not None}
-
-
-def _eval_seeds(job: dict, stage) -> list:
+def _eval_seeds(job: StoredJob, stage) -> list:
     if stage.attrs.get("eval_seeds"):
         return [int(v) for v in stage.attrs["eval_seeds"]]
     for name in ("eval_seed", "eval_seeds"):
         if name in stage.arrays and stage.arrays[name][0] == ("eval_seed",):
             return [int(v) for v in stage.arrays[name][1]]
-    return list(job["config"].get("seeds", []))
+    return list(job.config.seeds) if isinstance(job.config, EvaluateJob) else []
 
 
-def _per_epoch_rows(unit: Unit, job: dict, stage) -> list[dict]:
+def _per_epoch_rows(unit: Unit, job: StoredJob, stage) -> list[dict]:
     rows = []
     epochs = stage.arrays.get("epoch")
     for name, (dims, values) in stage.arrays.items():
@@ -184,7 +92,7 @@ def _per_epoch_rows(unit: Unit, job: dict, stage) -> list[dict]:
             e = int(epochs[1][i]) if epochs is not None else i + 1
             rows.append({**unit.columns(), "epoch": e, "eval_seed": None, "metric": name, "real_cost": None,
                          "value": float(v) if np.isfinite(v) else None, "n": 1, "undefined": int(not np.isfinite(v)),
-                         "stage": stage.stage, "job": job["id"]})
+                         "stage": stage.stage, "job": job.id})
     return rows
 
 
@@ -193,25 +101,27 @@ def stage_real_cost(record: dict, stage: str) -> str | None:
     return record.get("real_costs", {}).get(stage)
 
 
-def stage_solver(unit: Unit, job: dict, stage) -> str | None:
+def stage_solver(unit: Unit, job: StoredJob, stage) -> str | None:
     """The solver a stored stage depends on: an evaluation's planner; for a diagnosis, its CEM-stage solver
     on the stages of cem_stage and elite_geometry (``stage`` read back) and None on the others."""
-    if job["kind"] != "diagnose":
+    if job.kind != JobKind.DIAGNOSE:
         return unit.solver
     return unit.solver if stage is not None and diagnostic_of(stage)[0] in SOLVER_DIAGNOSTICS else None
 
 
-def load_rows(store: ResultStore) -> list[dict]:
+def load_rows(store: ResultStore | ReadModel) -> list[dict]:
     """Every row of the store (see the module docstring)."""
+    model = read(store)
     rows = []
-    for unit, job, rec in _units(store):
+    for unit, job in model.units:
+        rec = job.record
         for stage_name in rec.get("stages", []):
             metrics = rec["metrics"].get(stage_name, {})
             rc = stage_real_cost(rec, stage_name)
-            stage = store.stage(job["id"], stage_name) if (job["kind"] == "train" or unit.solver is not None
-                                                            and job["kind"] == "diagnose" or any(
+            stage = model.store.stage(job.id, stage_name) if (job.kind == JobKind.TRAIN or unit.solver is not None
+                                                              and job.kind == JobKind.DIAGNOSE or any(
                 "per_unit" in m for m in metrics.values())) else None
-            if job["kind"] == "train":
+            if job.kind == JobKind.TRAIN:
                 per_epoch = _per_epoch_rows(unit, job, stage)
                 rows.extend(per_epoch)
                 if per_epoch:
@@ -225,11 +135,11 @@ def load_rows(store: ResultStore) -> list[dict]:
                         summ = summarize(per[1][i].ravel())
                         rows.append({**unit.columns(), "solver": solver, "eval_seed": s, "metric": metric,
                                      "real_cost": rc, "value": _num(summ.mean), "n": summ.n,
-                                     "undefined": summ.undefined, "stage": stage_name, "job": job["id"]})
+                                     "undefined": summ.undefined, "stage": stage_name, "job": job.id})
                     continue
                 rows.append({**unit.columns(), "solver": solver, "eval_seed": None, "metric": metric, "real_cost": rc,
                              "value": m["value"], "n": m["n"], "undefined": None, "stage": stage_name,
-                             "job": job["id"]})
+                             "job": job.id})
     return rows
 
 
@@ -313,7 +223,7 @@ def format_rows(rows: list[dict], fmt: str, columns: tuple[str, ...] = COLUMNS, 
 # Paired samples and comparisons
 # ---------------------------------------------------------------------------------------------------
 
-def unit_rows(store: ResultStore, metric: str | None = None) -> Iterator[dict]:
+def unit_rows(store: ResultStore | ReadModel, metric: str | None = None) -> Iterator[dict]:
     """One row per unit of every metric of every evaluate and diagnose job (``frame(units=True)``).
 
     A row carries the ``COLUMNS`` of its job and ``unit``: what the unit is, as explicit (name, value)
@@ -321,17 +231,19 @@ def unit_rows(store: ResultStore, metric: str | None = None) -> Iterator[dict]:
     (episode, start, goal) where the stage stores its ``pairs``; () for a checkpoint-level scalar, whose
     unit is the training seed. The per-unit values are the ones each metric declares (``PerUnit``).
     """
-    for unit, job, rec in _units(store):
-        if job["kind"] == "train":
+    model = read(store)
+    for unit, job in model.units:
+        if job.kind == JobKind.TRAIN:
             continue
+        rec = job.record
         for stage_name in rec.get("stages", []):
             metrics = rec["metrics"].get(stage_name, {})
             wanted = [m for m in metrics if metric is None or m == metric]
             if not wanted:
                 continue
-            stage = store.stage(job["id"], stage_name)
+            stage = model.store.stage(job.id, stage_name)
             base = {**unit.columns(), "solver": stage_solver(unit, job, stage),
-                    "real_cost": stage_real_cost(rec, stage_name), "stage": stage_name, "job": job["id"]}
+                    "real_cost": stage_real_cost(rec, stage_name), "stage": stage_name, "job": job.id}
             for m in wanted:
                 per = stage.per_unit(m)
                 if per is None:
@@ -357,7 +269,7 @@ def unit_rows(store: ResultStore, metric: str | None = None) -> Iterator[dict]:
                            "value": float(values[idx]), "n": 1}
 
 
-def unit_samples(store: ResultStore, metric: str | None = None,
+def unit_samples(store: ResultStore | ReadModel, metric: str | None = None,
                  rows: Iterable[dict] | None = None) -> dict[tuple, dict[str, dict]]:
     """(sweep, task, epoch, metric) -> arm -> {unit key: value}, from ``unit_rows`` (or given ``rows``).
 
@@ -365,12 +277,27 @@ def unit_samples(store: ResultStore, metric: str | None = None,
     units (the same units are measured under every training seed). A key also carries
     ``("real_cost", name)`` where the metric has one and ``("solver", label)`` where it depends on a
     solver; ``compare`` splits its tables by them (``by_real_cost``, ``by_solver``).
+
+    The samples of every metric are kept in the read model once computed: the report's tables and its
+    comparisons take theirs from the one pass over the stored stages.
     """
-    out: dict[tuple, dict[str, dict]] = defaultdict(lambda: defaultdict(dict))
-    for row in unit_rows(store, metric) if rows is None else rows:
+    model = read(store) if rows is None else None
+    every = model.cache.get("unit_samples") if model is not None else None
+    if every is not None:
+        return every if metric is None else _samples({k: v for k, v in every.items() if k[3] == metric})
+    out = _samples()
+    for row in unit_rows(model, metric) if rows is None else rows:
         coordinates = [(name, row[name]) for name in (REAL_COST_KEY, SOLVER_KEY) if row.get(name) is not None]
         key = (("train_seed", row["train_seed"]), *row["unit"], *coordinates)  # never paired across coordinates
         out[(row["sweep"], row["task"], row["epoch"], row["metric"])][row["arm"]][key] = row["value"]
+    if model is not None and metric is None:
+        model.cache["unit_samples"] = out
+    return out
+
+
+def _samples(items: dict | None = None) -> dict[tuple, dict[str, dict]]:
+    out: dict[tuple, dict[str, dict]] = defaultdict(lambda: defaultdict(dict))
+    out.update(items or {})
     return out
 
 
@@ -453,7 +380,7 @@ class CompareRow:
         return {**base, **c, **names, "error": None}
 
 
-def compare(store: ResultStore, baseline: str, metric: str | None = None,
+def compare(store: ResultStore | ReadModel, baseline: str, metric: str | None = None,
             family: tuple[str, ...] = (), sweeps: list[str] | None = None) -> list[CompareRow]:
     """Every arm against the ``baseline`` variant, per (sweep, task, epoch, metric, real cost) table, of
     every sweep or of ``sweeps`` only.
@@ -463,8 +390,9 @@ def compare(store: ResultStore, baseline: str, metric: str | None = None,
     uses ``("sweep", "task")``).
     """
     rows = []
-    arm_of = arm_values(store)
-    for (sweep, task, epoch, m), all_arms in sorted(unit_samples(store, metric).items(), key=lambda kv: repr(kv[0])):
+    model = read(store)
+    arm_of = model.arms()
+    for (sweep, task, epoch, m), all_arms in sorted(unit_samples(model, metric).items(), key=lambda kv: repr(kv[0])):
         if sweeps is not None and sweep not in sweeps or m in REFERENCE_METRICS:
             continue  # a reference cost's statistic (the agent-only ceiling) is no property of an arm to test
         for rc, rc_arms in sorted(by_real_cost(all_arms).items(), key=lambda kv: repr(kv[0])):
@@ -488,7 +416,7 @@ def compare(store: ResultStore, baseline: str, metric: str | None = None,
     return holm_families(rows, family)
 
 
-def compare_solvers(store: ResultStore, baseline_solver: str, metric: str | None = None,
+def compare_solvers(store: ResultStore | ReadModel, baseline_solver: str, metric: str | None = None,
                     family: tuple[str, ...] = (), sweeps: list[str] | None = None) -> list[CompareRow]:
     """Every solver against ``baseline_solver``, per (sweep, task, epoch, metric, real cost, arm) of every
     sweep or of ``sweeps`` only: the units of one checkpoint (training seed and episode, or pair) planned
@@ -499,9 +427,10 @@ def compare_solvers(store: ResultStore, baseline_solver: str, metric: str | None
     as in ``compare``.
     """
     rows = []
-    arm_of = arm_values(store)
+    model = read(store)
+    arm_of = model.arms()
     order = lambda arm: (0, arm_of[arm].sort_key(), arm) if arm in arm_of else (1, (), arm)  # noqa: E731
-    for (sweep, task, epoch, m), all_arms in sorted(unit_samples(store, metric).items(), key=lambda kv: repr(kv[0])):
+    for (sweep, task, epoch, m), all_arms in sorted(unit_samples(model, metric).items(), key=lambda kv: repr(kv[0])):
         if sweeps is not None and sweep not in sweeps or m in REFERENCE_METRICS:
             continue  # a reference cost's statistic (the agent-only ceiling) is no property of an arm to test
         for rc, rc_arms in sorted(by_real_cost(all_arms).items(), key=lambda kv: repr(kv[0])):

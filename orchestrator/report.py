@@ -33,9 +33,10 @@ from orchestrator.markdown_table import markdown_table as _table
 from orchestrator.plan_times import plan_times
 from orchestrator.report_calibration import calibration_section
 from orchestrator.report_probes import probe_outputs_section
-from orchestrator.query import (CompareRow, _units, arm_values, by_real_cost, by_solver, compare, compare_solvers,
-                                describe_family, holm_families, primary_solver, solver_coordinates, stage_real_cost,
-                                stage_solver, unit_noun, unit_samples)
+from orchestrator.job_graph import JobKind
+from orchestrator.query import (CompareRow, by_real_cost, by_solver, compare, compare_solvers, describe_family,
+                                holm_families, stage_real_cost, stage_solver, unit_noun, unit_samples)
+from orchestrator.read_model import ReadModel, read
 from orchestrator.stats import (ACROSS_SEEDS, MCNEMAR, ONE_SEED_NOTE, PER_UNIT, WILCOXON_MIN_SEEDS, exploratory,
                                 min_detectable_effect, per_seed_means, split_key, summarize)
 from orchestrator.store import ResultStore, now
@@ -72,15 +73,15 @@ def _p(v) -> str:
     return f"{v:.3f}" if v >= 0.001 else f"{v:.1e}"
 
 
-def sweep_primary_solver(store: ResultStore, sweep: str) -> str | None:
-    """The solver the report's variant tables of ``sweep`` use (``orchestrator.query.primary_solver``)."""
-    return next((primary_solver(s) for s in store.sweeps() if s["name"] == sweep), None)
+def sweep_primary_solver(store: ResultStore | ReadModel, sweep: str) -> str | None:
+    """The solver the report's variant tables of ``sweep`` use (``orchestrator.read_model.primary_solver``)."""
+    return read(store).primary_solver(sweep)
 
 
-def sweep_analysis(store: ResultStore, sweep: str) -> AnalysisSection:
+def sweep_analysis(store: ResultStore | ReadModel, sweep: str) -> AnalysisSection:
     """The analysis ``sweep`` declared (its primary endpoints); the defaults for a sweep stored without one."""
-    d = next((s.get("definition") for s in store.sweeps() if s["name"] == sweep), None)
-    return AnalysisSection.model_validate((d.get("analysis") if isinstance(d, dict) else None) or {})
+    stored = read(store).sweep(sweep)
+    return AnalysisSection.model_validate((stored.definition.get("analysis") if stored is not None else None) or {})
 
 
 def is_primary(row: CompareRow, analysis: AnalysisSection, last_epoch: int | None) -> bool:
@@ -91,13 +92,14 @@ def is_primary(row: CompareRow, analysis: AnalysisSection, last_epoch: int | Non
             and metric_real_cost(row.metric, row.real_cost) == metric_real_cost(row.metric, oracle_cost(row.task)))
 
 
-def shown_comparisons(store: ResultStore, sweep: str, baseline: str) -> list[CompareRow]:
+def shown_comparisons(store: ResultStore | ReadModel, sweep: str, baseline: str) -> list[CompareRow]:
     """The comparisons the report shows for ``sweep`` (every metric x epoch x variant, under the primary
     solver; Cube's Spearman tests are left out like its tables): Holm-adjusted per task across the primary
     endpoints' rows (``is_primary``), every other row exploratory."""
-    primary = sweep_primary_solver(store, sweep)
-    analysis = sweep_analysis(store, sweep)
-    shown = [r for r in compare(store, baseline) if r.sweep == sweep and r.solver in (None, primary)
+    model = read(store)
+    primary = sweep_primary_solver(model, sweep)
+    analysis = sweep_analysis(model, sweep)
+    shown = [r for r in compare(model, baseline) if r.sweep == sweep and r.solver in (None, primary)
              and not (r.task in SPEARMAN_EXCLUDED and r.metric in SPEARMAN_METRICS)]
     last: dict[str, int] = {}
     for r in shown:
@@ -112,14 +114,14 @@ def shown_comparisons(store: ResultStore, sweep: str, baseline: str) -> list[Com
 class Tables:
     """Per (sweep, task, epoch, metric, arm) unit samples and the paired comparisons against the baseline."""
 
-    def __init__(self, store: ResultStore, sweeps: list[str] | None, baseline_of: dict[str, str]):
-        self.samples = {k: v for k, v in unit_samples(store).items() if sweeps is None or k[0] in sweeps}
-        self.arm_of = arm_values(store)
+    def __init__(self, store: ResultStore | ReadModel, sweeps: list[str] | None, baseline_of: dict[str, str]):
+        self.model = model = read(store)   # read once; the sections below reuse it
+        self.samples = {k: v for k, v in unit_samples(model).items() if sweeps is None or k[0] in sweeps}
+        self.arm_of = model.arms()
         self.stage_metrics: dict[str, dict[str, None]] = defaultdict(dict)  # stage -> its metrics, in stored order
-        units = self.unit_records = _units(store)   # read once; the sections below reuse it
-        for unit, job, rec in units:
-            if job["kind"] != "train" and (sweeps is None or unit.sweep in sweeps):
-                for stage, metrics in rec.get("metrics", {}).items():
+        for unit, job in model.units:
+            if job.kind != JobKind.TRAIN and (sweeps is None or unit.sweep in sweeps):
+                for stage, metrics in job.record.get("metrics", {}).items():
                     self.stage_metrics[stage].update(dict.fromkeys(metrics))
         self.compare: dict[tuple, CompareRow] = {}
         self.errors: list[CompareRow] = []
@@ -128,8 +130,8 @@ class Tables:
         self.analysis: dict[str, AnalysisSection] = {}
         self._split: dict[tuple, dict] = {}
         for sweep in {k[0] for k in self.samples}:
-            self.analysis[sweep] = sweep_analysis(store, sweep)
-            for row in shown_comparisons(store, sweep, baseline_of[sweep]):
+            self.analysis[sweep] = sweep_analysis(model, sweep)
+            for row in shown_comparisons(model, sweep, baseline_of[sweep]):
                 if row.comparison is None:
                     self.errors.append(row)
                 else:
@@ -144,42 +146,31 @@ class Tables:
             if epoch is not None and (self.last_epoch.get(key) is None or epoch > self.last_epoch[key]):
                 self.last_epoch[key] = epoch
             self.last_epoch.setdefault(key, epoch)
-        self._solver_tables(store, sweeps)
-        self.plan_time = plan_times(store, sweeps, units)
+        self._solver_tables(model, sweeps)
+        self.plan_time = plan_times(model, sweeps)
 
-    def _solver_tables(self, store: ResultStore, sweeps: list[str] | None) -> None:
+    def _solver_tables(self, model: ReadModel, sweeps: list[str] | None) -> None:
         """Per sweep: its primary solver, its evaluation solvers in grid order with their budgets, and the
         solver table's comparisons (online success at the last epoch, the oracle's once), Holm per task."""
-        from pydantic import TypeAdapter, ValidationError
-
-        from dalewm.planning.solvers import SolverConfig
-
         self.primary: dict[str, str | None] = {}
         self.solver_list: dict[str, list[str]] = {}
         self.budget: dict[tuple[str, str], int] = {}   # (sweep, solver) -> candidates scored per plan
         self.solver_compare: dict[tuple, CompareRow] = {}
         self.solver_family: dict[tuple, list[CompareRow]] = defaultdict(list)
-        adapter = TypeAdapter(SolverConfig)
-        for record in store.sweeps():
-            name = record["name"]
+        for stored in model.sweeps:
+            name = stored.name
             if sweeps is not None and name not in sweeps:
                 continue
-            coordinates = solver_coordinates(record["jobs"])
-            self.primary[name] = primary_solver(record, coordinates)
+            coordinates = model.solvers[name]
+            self.primary[name] = model.primary_solver(name)
             labels = self.solver_list.setdefault(name, [])
-            for job in record["jobs"]:
-                if job["kind"] == "evaluate" and job["id"] in coordinates:
-                    label = coordinates[job["id"]]
-                    if label not in labels:
-                        labels.append(label)
-                        try:
-                            config = adapter.validate_python(job["config"]["solver"])
-                        except ValidationError:  # a store of another version: its budget is not shown
-                            continue
-                        self.budget[(name, label)] = config.candidates_per_plan
+            for job in stored.of_kind(JobKind.EVALUATE):
+                if job.id in coordinates and coordinates[job.id] not in labels:
+                    labels.append(coordinates[job.id])
+                    self.budget[(name, coordinates[job.id])] = job.config.solver.candidates_per_plan
             if len(labels) < 2 or self.primary[name] is None:
                 continue
-            shown = [r for r in compare_solvers(store, self.primary[name], "online_success") if r.sweep == name
+            shown = [r for r in compare_solvers(model, self.primary[name], "online_success") if r.sweep == name
                      and r.epoch == (None if r.arm in REFERENCES else self.last_epoch.get((name, r.task)))]
             for row in holm_families(shown, ("sweep", "task")):
                 if row.comparison is None:
@@ -696,22 +687,21 @@ def _spearman_section(t: Tables, sweep: str, baseline: str) -> list[str]:
     return lines
 
 
-def _support_section(t: Tables, store: ResultStore, sweep: str) -> list[str]:
+def _support_section(t: Tables, sweep: str) -> list[str]:
     """Per task and arm: pairs, undefined and low-support counts of the Spearman diagnostics."""
     rows = []
-    units = _units(store)
-    several = len({u.solver for u, job, _ in units if u.sweep == sweep and job["kind"] == "diagnose"} - {None}) > 1
-    for unit, job, rec in units:
-        if unit.sweep != sweep or job["kind"] != "diagnose":
-            continue
+    diagnoses = [(u, job) for u, job in t.model.units if u.sweep == sweep and job.kind == JobKind.DIAGNOSE]
+    several = len({u.solver for u, _ in diagnoses} - {None}) > 1
+    for unit, job in diagnoses:
         if unit.epoch != t.last_epoch.get((sweep, unit.task)):
             continue
-        below = int(job["config"]["diagnostics"].get("low_support_below", 3))
+        below = job.config.diagnostics.low_support_below
+        rec = job.record
         for stage_name in rec.get("stages", []):
             rc = stage_real_cost(rec, stage_name)
             if rc is None:
                 continue
-            stage = store.stage(job["id"], stage_name)
+            stage = t.model.store.stage(job.id, stage_name)
             diagnostic = stage.attrs["diagnostic"]
             if diagnostic not in ("plan_real", "cem_stage"):
                 continue
@@ -866,11 +856,11 @@ def _learning_figure(t: Tables, sweep: str, out: Path) -> Path | None:
     return path
 
 
-def _loss_figure(store: ResultStore, t: Tables, sweep: str, out: Path) -> Path | None:
+def _loss_figure(t: Tables, sweep: str, out: Path) -> Path | None:
     series = defaultdict(list)
-    for unit, job, rec in _units(store):
-        if unit.sweep == sweep and job["kind"] == "train" and "train" in rec.get("stages", []):
-            stage = store.stage(job["id"], "train")
+    for unit, job in t.model.units:
+        if unit.sweep == sweep and job.kind == JobKind.TRAIN and "train" in job.record.get("stages", []):
+            stage = t.model.store.stage(job.id, "train")
             if "loss_total" in stage.arrays:
                 series[(unit.task, unit.arm)].append(np.asarray(stage.arrays["loss_total"][1], dtype=float))
     if not series:
@@ -923,14 +913,15 @@ def _probe_figure(t: Tables, sweep: str, out: Path) -> Path | None:
     return path
 
 
-def _disp_figure(store: ResultStore, t: Tables, sweep: str, out: Path) -> Path | None:
+def _disp_figure(t: Tables, sweep: str, out: Path) -> Path | None:
     points = {}
-    for unit, job, rec in _units(store):
-        if (unit.sweep != sweep or job["kind"] != "diagnose" or "disp_action_spearman" not in rec.get("stages", [])
+    for unit, job in t.model.units:
+        if (unit.sweep != sweep or job.kind != JobKind.DIAGNOSE
+                or "disp_action_spearman" not in job.record.get("stages", [])
                 or unit.epoch != t.last_epoch.get((sweep, unit.task)) or (unit.task, unit.arm) in points):
             continue
-        stage = store.stage(job["id"], "disp_action_spearman")
-        rho = rec["metrics"]["disp_action_spearman"]["disp_action_spearman"]["value"]
+        stage = t.model.store.stage(job.id, "disp_action_spearman")
+        rho = job.record["metrics"]["disp_action_spearman"]["disp_action_spearman"]["value"]
         points[(unit.task, unit.arm)] = (np.asarray(stage.arrays["action_norm"][1], dtype=float),
                                          np.asarray(stage.arrays["latent_displacement"][1], dtype=float), rho)
     if not points:
@@ -970,7 +961,7 @@ def _shown_path(root) -> str:
     return text if rel.startswith("..") else rel
 
 
-def write_units_csv(store: ResultStore, path: Path, sweeps: list[str]) -> int:
+def write_units_csv(store: ResultStore | ReadModel, path: Path, sweeps: list[str]) -> int:
     """The reported sweeps' unit rows (``orchestrator.query.unit_rows``) as CSV; returns the row count."""
     import csv
 
@@ -988,36 +979,35 @@ def write_units_csv(store: ResultStore, path: Path, sweeps: list[str]) -> int:
     return len(rows)
 
 
-def write_report(store: ResultStore, out: str | Path, sweeps: list[str] | None = None) -> Path:
+def write_report(store: ResultStore | ReadModel, out: str | Path, sweeps: list[str] | None = None) -> Path:
     """Write ``out/report.md`` and its figures; returns the Markdown file's path."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    defs = [s for s in store.sweeps() if sweeps is None or s["name"] in sweeps]
-    baseline_of = {s["name"]: s.get("baseline", "lewm") for s in defs}
-    tables = Tables(store, [s["name"] for s in defs], baseline_of)
-    records = store.records()
-    lines = ["# DA-LeWM sweep report", "", f"Store `{_shown_path(store.root)}`, written {now()}.", ""]
+    model = read(store)
+    defs = [s for s in model.sweeps if sweeps is None or s.name in sweeps]
+    baseline_of = {s.name: s.baseline for s in defs}
+    tables = Tables(model, [s.name for s in defs], baseline_of)
+    lines = ["# DA-LeWM sweep report", "", f"Store `{_shown_path(model.store.root)}`, written {now()}.", ""]
     for sdef in defs:
-        name, baseline = sdef["name"], baseline_of[sdef["name"]]
+        name, baseline = sdef.name, baseline_of[sdef.name]
         states = defaultdict(int)
-        for job in sdef["jobs"]:
-            if job.get("kind") == "aggregate":
+        for job in sdef.jobs:
+            if job.kind == JobKind.AGGREGATE:
                 continue  # the report is being written by that very job
-            rec = records.get(job["id"])
-            states[rec["state"] if rec else "missing"] += 1
-        d = sdef.get("definition", {})
-        lines += [f"## Sweep `{name}`", "", d.get("description", "") if isinstance(d, dict) else "", "",
+            states[job.record["state"] if job.record else "missing"] += 1
+        d = sdef.definition
+        lines += [f"## Sweep `{name}`", "", d.get("description", ""), "",
                   f"Jobs: {', '.join(f'{n} {s}' for s, n in sorted(states.items()))}. "
-                  + (f"Baseline: `{baseline}`. " if any(j.get("kind") == "train" for j in sdef["jobs"])
+                  + (f"Baseline: `{baseline}`. " if sdef.of_kind(JobKind.TRAIN)
                      else "No trained variant (references and calibration only). ")
-                  + f"Preset: `{d.get('preset', '?') if isinstance(d, dict) else '?'}`.", ""]
+                  + f"Preset: `{d.get('preset', '?')}`.", ""]
         sections = (_family_section(tables, name, baseline) + _success_section(tables, name, baseline)
                     + _difficulty_section(tables, name)
                     + _solver_section(tables, name) + _sigreg_section(tables, name)
                     + _spearman_section(tables, name, baseline)
-                    + calibration_section(tables, store, name, lambda c: _f(c["mean"], 3, True) if c else "-",
+                    + calibration_section(tables, model, name, lambda c: _f(c["mean"], 3, True) if c else "-",
                                           _real_costs)
-                    + _support_section(tables, store, name)
+                    + _support_section(tables, name)
                     + _sensitivity_section(tables, name, "beta", baseline)
                     + _sensitivity_section(tables, name, "alpha", baseline)
                     + _metric_grid(tables, name, tables.probe_metrics(), "Probes against online success",
@@ -1027,8 +1017,7 @@ def write_report(store: ResultStore, out: str | Path, sweeps: list[str] | None =
                                     "The last row is each probe fitted on a perfect single-frame encoder (the state "
                                     "outputs one frame determines) on the same split: the most one frame allows.",
                                     {m: m.replace("probe_r2_", CEILING_PREFIX + "r2_", 1) for m in tables.probe_metrics()}))
-                    + probe_outputs_section(store, tables.unit_records, name, tables.last_epoch, tables.order,
-                                            task_order)
+                    + probe_outputs_section(model, name, tables.last_epoch, tables.order, task_order)
                     + _metric_grid(tables, name, tables.other_metrics(), "Other diagnostics",
                                    "Every stored diagnostic not in a table above; n counts its units (pairs for a "
                                    "per-pair diagnostic, training seeds for one number per checkpoint); p: "
@@ -1036,15 +1025,15 @@ def write_report(store: ResultStore, out: str | Path, sweeps: list[str] | None =
                                    "exploratory (expl.).")
                     + _learning_section(tables, name))
         lines += sections or ["No evaluated results yet.", ""]
-        figures = [f for f in (_learning_figure(tables, name, out), _loss_figure(store, tables, name, out),
-                               _probe_figure(tables, name, out), _disp_figure(store, tables, name, out)) if f]
+        figures = [f for f in (_learning_figure(tables, name, out), _loss_figure(tables, name, out),
+                               _probe_figure(tables, name, out), _disp_figure(tables, name, out)) if f]
         if figures:
             lines += ["### Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures] + [""]
         errs = [r for r in tables.errors if r.sweep == name]
         if errs:
             lines += ["### Comparisons refused", ""] + [f"- {r.task} {r.metric} epoch {r.epoch}: {r.error}"
                                                           for r in errs] + [""]
-    if write_units_csv(store, out / UNITS_CSV, [s["name"] for s in defs]):
+    if write_units_csv(model, out / UNITS_CSV, [s.name for s in defs]):
         lines += ["## Unit rows", "", f"The per-unit rows behind the tables are in [{UNITS_CSV}]({UNITS_CSV}) "
                   "(one row per episode, pair or training seed; `unit` names it): what the paired tests pair.", ""]
     path = out / "report.md"

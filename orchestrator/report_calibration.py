@@ -18,10 +18,9 @@ import numpy as np
 from scipy import stats
 
 from dalewm.diagnostics.real_cost import REFERENCE_METRICS
-from orchestrator.job_graph import NOISY_ORACLE
+from orchestrator.job_graph import NOISY_ORACLE, DiagnoseJob
 from orchestrator.markdown_table import markdown_table
-from orchestrator.query import reference_arm
-from orchestrator.store import ResultStore
+from orchestrator.read_model import ReadModel, reference_arm
 
 RESPONSE_ALPHA = 0.05
 
@@ -31,16 +30,14 @@ def is_reference_metric(metric: str) -> bool:
     return metric in REFERENCE_METRICS or metric.startswith("probe_ceiling_")
 
 
-def calibration_arms(store: ResultStore, sweep: str) -> dict[str, dict[str, float]]:
+def calibration_arms(model: ReadModel, sweep: str) -> dict[str, dict[str, float]]:
     """task -> {noisy-oracle arm label: sigma}, sigmas ascending, for the sweep's calibration jobs."""
     out: dict[str, dict[str, float]] = {}
-    for record in store.sweeps():
-        if record["name"] != sweep:
-            continue
-        for job in record["jobs"]:
-            c = job.get("config", {})
-            if job["kind"] == "diagnose" and c.get("reference") == NOISY_ORACLE:
-                out.setdefault(c["task"], {})[reference_arm(c)] = float(c["sigma"])
+    stored = model.sweep(sweep)
+    for job in stored.jobs if stored is not None else ():
+        c = job.config
+        if isinstance(c, DiagnoseJob) and c.reference == NOISY_ORACLE:
+            out.setdefault(c.task, {})[reference_arm(c)] = float(c.sigma)
     return {task: dict(sorted(arms.items(), key=lambda kv: kv[1])) for task, arms in out.items()}
 
 
@@ -60,11 +57,11 @@ def response(low: dict, high: dict) -> str:
     return f"yes (p={p:.2g})" if p < RESPONSE_ALPHA else f"no (p={p:.2g})"
 
 
-def calibration_section(t, store: ResultStore, sweep: str, fmt, real_costs) -> list[str]:
+def calibration_section(t, model: ReadModel, sweep: str, fmt, real_costs) -> list[str]:
     """One table per task with calibration jobs (``t``: the report's Tables; ``fmt(cell)`` formats a mean;
     ``real_costs(t, sweep, task, metrics)``: the real costs a metric was measured against)."""
     lines = []
-    for task, arms in calibration_arms(store, sweep).items():
+    for task, arms in calibration_arms(model, sweep).items():
         metrics = list(dict.fromkeys(k[3] for k in t.samples if k[0] == sweep and k[1] == task and k[2] is None
                                      and any(a in arms for a in t.samples[k]) and not is_reference_metric(k[3])))
         trained = t.arms(sweep, task)

@@ -13,8 +13,9 @@ from collections import defaultdict
 
 import numpy as np
 
+from orchestrator.job_graph import JobKind
 from orchestrator.markdown_table import markdown_table
-from orchestrator.store import ResultStore
+from orchestrator.read_model import ReadModel
 
 CEILING_ROW = "perfect single-frame encoder (ceiling)"
 
@@ -23,16 +24,16 @@ def _fmt(v: float) -> str:
     return f"{v:.3f}" if np.isfinite(v) else "-"
 
 
-def probe_output_rows(store: ResultStore, units: list, sweep: str, last_epoch: dict) -> dict[str, dict]:
+def probe_output_rows(model: ReadModel, sweep: str, last_epoch: dict) -> dict[str, dict]:
     """task -> {'names', 'single_frame', 'arms': arm -> [per-output R^2 of each seed], 'ceiling': [...]}, from the
-    (unit, job, record) triples the report already read (``orchestrator.query._units``)."""
+    units of the read model the report already read."""
     out: dict[str, dict] = {}
-    for unit, job, rec in units:
-        if unit.sweep != sweep or job["kind"] != "diagnose" or "probes" not in rec.get("stages", []):
+    for unit, job in model.units:
+        if unit.sweep != sweep or job.kind != JobKind.DIAGNOSE or "probes" not in job.record.get("stages", []):
             continue
         if unit.arm_value is None or unit.epoch != last_epoch.get((sweep, unit.task)):
             continue  # the references: the ceiling row stands for a perfect encoder
-        stage = store.stage(job["id"], "probes")
+        stage = model.store.stage(job.id, "probes")
         names = stage.attrs.get("state_outputs")
         if not names or "r2_per_output_state" not in stage.arrays:
             continue  # a store written before the probes named their outputs
@@ -46,12 +47,11 @@ def probe_output_rows(store: ResultStore, units: list, sweep: str, last_epoch: d
     return out
 
 
-def probe_outputs_section(store: ResultStore, units: list, sweep: str, last_epoch: dict, arm_order,
-                          task_order) -> list[str]:
+def probe_outputs_section(model: ReadModel, sweep: str, last_epoch: dict, arm_order, task_order) -> list[str]:
     """One table per task: rows the trained arms (mean over training seeds) and the ceiling, columns the
     outputs."""
     lines = []
-    for task, d in sorted(probe_output_rows(store, units, sweep, last_epoch).items(), key=lambda kv: task_order(kv[0])):
+    for task, d in sorted(probe_output_rows(model, sweep, last_epoch).items(), key=lambda kv: task_order(kv[0])):
         names = [n + ("" if single else "*") for n, single in zip(d["names"], d["single_frame"])]
         rows = []
         for arm in sorted(d["arms"], key=arm_order):

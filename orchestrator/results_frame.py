@@ -1,10 +1,10 @@
 """The Python read path: a result store as a pandas DataFrame, for notebooks and for ``orchestrator query``.
 
 ``open_store(path).frame(**where)`` has one row per (job, stage metric, epoch, evaluation seed) with the
-columns of ``orchestrator.query.COLUMNS`` (the sweep, the task, the arm as values: variant and
-weights, the training seed, the epoch, the solver, the evaluation seed, the metric, its real cost, value
-and n),
-the same rows ``orchestrator query --format csv`` prints. Missing values (a reference has no training
+columns of ``orchestrator.query.COLUMNS`` (the sweep, the task, the arm as values: variant and one column
+per loss weight of the training objective (``orchestrator.read_model``), the training seed, the epoch, the
+solver, the evaluation seed, the metric, its real cost, value and n), the same rows ``orchestrator query
+--format csv`` prints. Missing values (a reference has no training
 seed, a per-seed row no undefined count) are ``None``.
 """
 

@@ -38,6 +38,7 @@ def run(args) -> int:
     from orchestrator import open_store
     from orchestrator.commands.query import check_metric, check_sweeps
     from orchestrator.query import arm_values, compare, compare_solvers, format_compare
+    from orchestrator.read_model import read
     from orchestrator.store import ResultStore
     from orchestrator.sweep import VARIANT_WEIGHTS
 
@@ -60,11 +61,12 @@ def run(args) -> int:
         return 0
     if args.baseline not in VARIANT_WEIGHTS:
         raise InputError("--baseline", args.baseline, f"unknown variant; known: {', '.join(VARIANT_WEIGHTS)}")
-    present = sorted({arm.variant for arm in arm_values(store).values()})
+    model = read(store)   # the sweeps and records, read once for the check and the tests
+    present = sorted({arm.variant for arm in arm_values(model).values()})
     if args.baseline not in present:  # a valid name with no results would give a table of "no results"
         raise InputError("--baseline", args.baseline,
                          f"no results of this variant in the store; variants there: {', '.join(present) or 'none'}")
-    rows = compare(store, args.baseline, args.metric, sweeps=args.sweep)
+    rows = compare(model, args.baseline, args.metric, sweeps=args.sweep)
     if not rows and args.metric is not None:
         frame = open_store(args.store).frame()
         check_metric(frame[frame["train_seed"].notna()], args.metric)  # only trained arms are compared
