@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 from dalewm.envs.real_costs import REAL_COST_NAMES
@@ -25,6 +26,15 @@ from dalewm.planning.references import CONTROLLERS, REFERENCES
 
 
 _RENAME = {"seeds": "--eval-seeds"}
+
+
+@dataclass(frozen=True)
+class Controller:
+    """A model-free reference (``greedy``, ``random``; ``dalewm.planning.references.CONTROLLERS``): what is
+    evaluated instead of a model spec, as nothing plans and no model server runs. A checkpoint and the
+    oracle are model specs (``dalewm.planning.model_spec``)."""
+
+    name: str
 
 
 def register(sub) -> None:
@@ -75,7 +85,7 @@ def evaluation_config(args):
 
 
 def validate(args):
-    """(model spec, EvaluationConfig) for valid arguments; InputError for the first bad one."""
+    """(model spec or Controller, EvaluationConfig) for valid arguments; InputError for the first bad one."""
     from dalewm.data.dataset import open_dataset, split_episodes
     from dalewm.envs import TASK_NAMES
     from dalewm.planning.model_spec import model_info
@@ -93,7 +103,7 @@ def validate(args):
     if args.model in CONTROLLERS:
         if getattr(args, "oracle_cost", None) is not None:
             raise InputError("--oracle-cost", args.oracle_cost, "applies to --model oracle only")
-        spec = {"kind": "reference", "name": args.model}
+        spec = Controller(args.model)
         _check_goal_start(evaluation, spec)
         _check_episodes(args, ds, split_episodes(ds.num_episodes, seed=args.split_seed))
         return spec, evaluation
@@ -129,13 +139,13 @@ def validate(args):
     return spec, evaluation
 
 
-def _check_goal_start(evaluation, spec: dict) -> None:
+def _check_goal_start(evaluation, spec: dict | Controller) -> None:
     """An InputError when a goal-head start asks a model for the goal-action head it does not have."""
     if not evaluation.solver.goal_start:
         return
     need = "a goal-head start needs a dalewm or all_heads checkpoint"
-    if spec["kind"] == "reference":
-        raise InputError("--goal-start", "", f"the {spec['name']} reference has no goal-action head; {need}")
+    if isinstance(spec, Controller):
+        raise InputError("--goal-start", "", f"the {spec.name} reference has no goal-action head; {need}")
     if spec["kind"] == "oracle":
         raise InputError("--goal-start", "", f"the oracle plans on the simulator, which has no goal-action head; "
                                              f"{need}")
@@ -175,8 +185,8 @@ def run(args) -> int:
         def progress(done, _total):
             bar.update(done - bar.n)
 
-        if spec["kind"] == "reference":
-            result = evaluate_reference(spec["name"], args.dataset, seeds, episodes, args.workers,
+        if isinstance(spec, Controller):
+            result = evaluate_reference(spec.name, args.dataset, seeds, episodes, args.workers,
                                         progress=progress, split_seed=args.split_seed, budget=budget)
         else:
             result = evaluate(spec, args.dataset, seeds, episodes, args.workers, solver, progress=progress,
@@ -191,7 +201,7 @@ def run(args) -> int:
                           "online_success_mean": metric.value, "online_success_std": attrs["online_success_std"],
                           "n": metric.n, "unit": "percent"}))
         return 0
-    how = ("model-free reference" if spec["kind"] == "reference"
+    how = ("model-free reference" if isinstance(spec, Controller)
            else f"{solver.kind} scoring {solver.candidates_per_plan} candidates per plan"
            + (", warm-started" if evaluation.warm_start else "")
            + (", goal-head start" if solver.goal_start else ""))
