@@ -223,6 +223,11 @@ def resolve_preset(settings: TrainSettings, preset: str) -> tuple[TrainSettings,
     return TrainSettings(**settings.model_dump() | taken), model
 
 
+def train_settings(sweep: Sweep) -> TrainSettings:
+    """The TrainSettings part of the sweep's ``train`` section (what every training job carries), unresolved."""
+    return TrainSettings(**sweep.train.model_dump(include=set(TrainSettings.model_fields)))
+
+
 def evaluation(section: EvaluateSection, solver) -> EvaluationConfig:
     """The EvaluationConfig of one evaluation: the section's settings with ``solver`` (one of its grid)."""
     return EvaluationConfig(**section.model_dump(include=set(EvaluationConfig.model_fields) - {"solver"}), solver=solver)
@@ -263,8 +268,7 @@ def expand(sweep: Sweep) -> JobGraph:
     reference, on the collected dataset alone (its id does not depend on the variants or seeds)."""
     jobs: list[Job] = []
     resolution = sweep.dataset.resolution or preset_resolution(sweep.preset)
-    settings, model = resolve_preset(TrainSettings(**sweep.train.model_dump(include=set(TrainSettings.model_fields))),
-                                     sweep.preset)
+    settings, model = resolve_preset(train_settings(sweep), sweep.preset)
     d = sweep.dataset
     results: list[str] = []
     resolutions = {}

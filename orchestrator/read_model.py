@@ -11,7 +11,7 @@ view to everything it calls instead of each reading every record again.
 
 A unit's configuration columns come from the typed configurations, the way a trial's config becomes
 columns of a results frame: the arm's variant and label, one column per loss weight of the training
-objective (``objective_of``; every field but ``variant``), the task, the preset, the training seed, the
+objective (``TrainJob.objective``; every field but ``variant``), the task, the preset, the training seed, the
 checkpoint epoch and the solver label. A weight's column is its name for the weights the query has always
 shown under their names (``KEPT_NAMES``: lambda_sig, alpha, beta) and ``<name>_weight`` for every other
 (``reward_weight``, ``value_weight``), so that no weight takes the name of a metric or of a row's
@@ -28,14 +28,9 @@ from pydantic import ValidationError
 from dalewm.diagnostics.config import SOLVER_DIAGNOSTICS
 from dalewm.errors import InputError
 from dalewm.model.objective import WEIGHT_FIELDS, Objective
-from orchestrator.job_graph import (DiagnoseJob, EvaluateJob, Job, JobKind, TrainJob, canonical_json, is_reference_job,
-                                    job_config, solver_labels)
+from orchestrator.job_graph import (DiagnoseJob, EvaluateJob, Job, JobKind, canonical_json, is_reference_job, job_config,
+                                    solver_labels)
 from orchestrator.store import DONE, ResultStore
-
-
-def objective_of(config: TrainJob) -> Objective:
-    """What a training job trains: its variant and loss weights (``dalewm.model.objective``)."""
-    return config.objective
 
 
 KEPT_NAMES = ("lambda_sig", "alpha", "beta")
@@ -43,11 +38,6 @@ KEPT_NAMES = ("lambda_sig", "alpha", "beta")
 WEIGHT_COLUMNS: dict[str, str] = {name: name if name in KEPT_NAMES else f"{name}_weight" for name in WEIGHT_FIELDS}
 """loss weight -> its column (``reward`` -> ``reward_weight``: ``reward`` and ``value`` are also metric names,
 and ``value`` the column of a row's number)"""
-
-
-def weights_of(objective: Objective) -> dict[str, float]:
-    """A training objective's loss weights by name (``WEIGHT_FIELDS``)."""
-    return objective.weights
 
 
 @dataclass
@@ -142,7 +132,7 @@ def primary_solver(sweep: StoredSweep, coordinates: dict[str, str] | None = None
     grid that plans the baseline variant (its first evaluate job in expansion order), else the first
     CEM-stage solver of the baseline's diagnoses; None when it planned nothing."""
     coordinates = solver_coordinates(sweep.jobs) if coordinates is None else coordinates
-    variant = {j.id: objective_of(j.config).variant for j in sweep.of_kind(JobKind.TRAIN)}
+    variant = {j.id: j.config.objective.variant for j in sweep.of_kind(JobKind.TRAIN)}
     for kind in (JobKind.EVALUATE, JobKind.DIAGNOSE):
         for job in sweep.of_kind(kind):
             if job.id in coordinates and not is_reference_job(job) and variant.get(job.config.train) == sweep.baseline:
@@ -216,8 +206,8 @@ def _units(sweep: StoredSweep, solvers: dict[str, str]) -> list[tuple[Unit, Stor
                              None, solver), job))
             continue
         train = job if job.kind == JobKind.TRAIN else jobs[c.train]
-        objective = objective_of(train.config)
+        objective = train.config.objective
         epoch = c.epoch if isinstance(c, (EvaluateJob, DiagnoseJob)) else None
-        out.append((Unit(sweep.name, train.config.task, objective.variant, objective.label, weights_of(objective),
+        out.append((Unit(sweep.name, train.config.task, objective.variant, objective.label, objective.weights,
                          objective, int(train.config.seed), train.config.preset, epoch, solver), job))
     return out

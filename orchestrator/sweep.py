@@ -19,8 +19,8 @@ from dalewm.envs import TASK_NAMES
 from dalewm.errors import InputError, field_named, input_error
 from dalewm.model.config import PRESETS
 from dalewm.model.objective import Objective
-from dalewm.training.config import TrainConfig, TrainSettings
-from orchestrator.job_graph import baseline_diagnostics, diagnose_configs
+from dalewm.training.config import TrainConfig
+from orchestrator.job_graph import baseline_diagnostics, diagnose_configs, train_settings
 from orchestrator.sweep_schema import DEFAULT_POLICY, Sweep, dataset_value, objectives, preset_resolution, unfit
 
 
@@ -108,8 +108,7 @@ def _check_train(sweep: Sweep, where: str) -> None:
     """The training settings against the preset they resolve with (a batch the devices cannot split), here
     rather than when the job graph resolves the preset (``orchestrator.job_graph.resolve_preset``)."""
     try:
-        TrainConfig(**sweep.train.model_dump(include=set(TrainSettings.model_fields)), preset=sweep.preset, dataset="",
-                    out="")
+        TrainConfig(**train_settings(sweep).model_dump(), preset=sweep.preset, dataset="", out="")
     except ValidationError as exc:
         raise input_error(where, exc, prefix="train", model=TrainConfig) from None
 

@@ -95,7 +95,7 @@ class Objective(Config):
     @property
     def overrides(self) -> dict[str, float]:
         """The weights that differ from the variant's defaults."""
-        base = Objective.of(self.variant).weights
+        base = VARIANTS[self.variant].weights
         return {k: v for k, v in self.weights.items() if v != base[k]}
 
     @property

@@ -12,7 +12,7 @@ from orchestrator import open_store
 from orchestrator.cli import main
 from orchestrator.job_graph import CONFIG_TYPES, JobKind
 from orchestrator.query import COLUMNS
-from orchestrator.read_model import WEIGHT_COLUMNS, objective_of, read
+from orchestrator.read_model import WEIGHT_COLUMNS, read
 from orchestrator.store import ResultStore
 from tests.orchestrator.synthetic import SWEEP, fill
 
@@ -33,7 +33,7 @@ def test_the_frame_has_every_column_filled_from_the_typed_configs(heads):
     frame = open_store(store.root).frame()
     assert list(frame.columns) == FRAME_COLUMNS == list(COLUMNS)
     evaluation = next(j for j in graph.of_kind(JobKind.EVALUATE) if not j.config.is_reference
-                      and objective_of(graph.by_id()[j.config.train].config).variant == "all_heads")
+                      and graph.by_id()[j.config.train].config.objective.variant == "all_heads")
     success = store.stage(evaluation.id, "evaluate").arrays["success"][1]
     row = frame[(frame["job"] == evaluation.id) & (frame["eval_seed"] == 0)].to_dict("records")
     assert row == [{"sweep": "synth", "task": "pusht", "variant": "all_heads", "arm": "all_heads", "alpha": 0.1,
@@ -49,7 +49,7 @@ def test_the_frame_has_every_column_filled_from_the_typed_configs(heads):
 
 def test_the_weight_columns_are_the_training_objectives_fields(heads):
     store, graph = heads
-    objective = objective_of(graph.of_kind(JobKind.TRAIN)[0].config)
+    objective = graph.of_kind(JobKind.TRAIN)[0].config.objective
     assert set(WEIGHT_COLUMNS) == set(type(objective).model_fields) - {"variant"}
     assert WEIGHT_COLUMNS == {"lambda_sig": "lambda_sig", "alpha": "alpha", "beta": "beta",
                               "reward": "reward_weight", "value": "value_weight"}
